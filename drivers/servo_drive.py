@@ -1,0 +1,119 @@
+"""CiA-402 servo drive over CAN: the power state machine, velocity and torque modes, fault decoding.
+
+The drive expects one DRIVE_CMD per control period (its watchdog faults after 20 ms without one),
+so the driver does not send by itself: the owner of the control loop calls :meth:`ServoDrive.command`
+once per period, and the driver fills in the controlword that moves the drive toward its goal.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import can
+
+from drivers import cia402
+from drivers.channel import Inbox, Outbox
+from drivers.cia402 import Goal, State
+from drivers.errors import ProtocolError, StaleDataError
+
+
+@dataclass(frozen=True, slots=True)
+class DriveStatus:
+    """What the drive last reported."""
+
+    state: State
+    statusword: int
+    mode: int
+    velocity_rpm: float
+    torque_nm: float
+    error_code: int
+    dc_bus_v: float
+    phase_current_a: float
+    age_s: float
+
+    @property
+    def fault(self) -> bool:
+        return self.state.faulted
+
+    @property
+    def enabled(self) -> bool:
+        return self.state is State.OPERATION_ENABLED
+
+
+class ServoDrive:
+    """The bench side of the servo drive.
+
+    :param max_age_s: DRIVE_STATUS older than this raises :class:`StaleDataError` in :meth:`status`.
+    """
+
+    STATUS = "DRIVE_STATUS"
+    STATUS2 = "DRIVE_STATUS2"
+    COMMAND = "DRIVE_CMD"
+
+    def __init__(self, inbox: Inbox, outbox: Outbox, max_age_s: float) -> None:
+        self.inbox = inbox
+        self.outbox = outbox
+        self.max_age_s = max_age_s
+        self.goal = Goal.DISABLED
+        self._reset_phase = False
+        self.last_controlword = cia402.CW_DISABLE_VOLTAGE
+
+    def status(self, now: float) -> DriveStatus:
+        """:raises StaleDataError: no recent DRIVE_STATUS. :raises ProtocolError: invalid statusword."""
+        sample = self.inbox.fresh(self.STATUS, now, self.max_age_s)
+        statusword = int(sample.values["Statusword"])
+        try:
+            state = cia402.decode_statusword(statusword)
+        except ValueError as error:
+            raise ProtocolError(f"DRIVE_STATUS: {error}") from error
+        status2 = self.inbox.latest(self.STATUS2)
+        values2 = status2.values if status2 is not None else {}
+        return DriveStatus(
+            state=state,
+            statusword=statusword,
+            mode=int(sample.values["ModeDisplay"]),
+            velocity_rpm=float(sample.values["VelocityActual"]),
+            torque_nm=float(sample.values["TorqueActual"]),
+            error_code=int(values2.get("ErrorCode", 0)),
+            dc_bus_v=float(values2.get("DcBusVoltage", 0.0)),
+            phase_current_a=float(values2.get("PhaseCurrentRms", 0.0)),
+            age_s=now - sample.rx_time,
+        )
+
+    def state(self, now: float) -> State | None:
+        """The reported state, or None while no fresh status exists."""
+        try:
+            return self.status(now).state
+        except (StaleDataError, ProtocolError):
+            return None
+
+    def command(
+        self,
+        now: float,
+        mode: int = cia402.MODE_CSV,
+        velocity_rpm: float = 0.0,
+        torque_nm: float = 0.0,
+    ) -> can.Message:
+        """Send this period's DRIVE_CMD: set-points plus the controlword toward :attr:`goal`.
+
+        Set-points are zeroed unless the drive is enabled and the goal is ENABLED, so a drive that
+        comes up never sees a stale set-point.
+        """
+        state = self.state(now)
+        if state is None:
+            controlword = cia402.CW_DISABLE_VOLTAGE if self.goal is not Goal.QUICK_STOP else cia402.CW_QUICK_STOP
+        else:
+            self._reset_phase = not self._reset_phase if state is State.FAULT else False
+            controlword = cia402.next_controlword(state, self.goal, self._reset_phase)
+        if not (self.goal is Goal.ENABLED and state is State.OPERATION_ENABLED):
+            velocity_rpm = torque_nm = 0.0
+        self.last_controlword = controlword
+        return self.outbox.send(
+            self.COMMAND,
+            {
+                "Controlword": controlword,
+                "ModeOfOperation": mode,
+                "TargetVelocity": velocity_rpm,
+                "TargetTorque": torque_nm,
+            },
+            timestamp=now,
+        )

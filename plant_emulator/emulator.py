@@ -1,0 +1,231 @@
+"""The emulated rig on a CAN bus: plant + nodes + the DBC's timing, in three ways to keep time.
+
+- ``sync``: each SYNC advances the plant by exactly one control period, then the OnSync frames
+  answer it; a run is repeatable bit for bit and as fast as the bench can go, over any transport.
+- ``realtime``: the plant follows the wall clock in 1 ms ticks; SYNC only triggers the OnSync
+  frames, as on the rig.
+- lock-step (tests, in process): call :meth:`Emulator.handle` / :meth:`Emulator.pump` directly, or
+  :meth:`Emulator.advance` to move the plant without any SYNC.
+
+Frames the emulator receives go through the same E2E checks as on the bench: a DRIVE_CMD with a
+bad CRC, DLC or counter is counted and dropped, so it never reaches the drive.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import can
+
+from drivers.channel import Inbox, Outbox
+from drivers.protocol import Codec, MessageSpec
+from plant_emulator.nodes import DriveNode, EncoderNode, NmtSlave, PowerMeterNode, PressureNode
+from plant_emulator.params import Preset
+from plant_emulator.plant import Plant
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+ClockMode = Literal["sync", "realtime"]
+REALTIME_TICK_S = 1e-3
+
+
+@dataclass
+class _Cyclic:
+    spec: MessageSpec
+    node: NmtSlave
+    next_due: float
+
+
+class Emulator:
+    """The steering gear rig as seen from the CAN bus.
+
+    :param bus: the bus to serve on (the emulator never opens one itself).
+    :param sync_period_s: plant time one SYNC is worth in ``sync`` mode (the bench's control period).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        preset: Preset,
+        clock: ClockMode = "sync",
+        sync_period_s: float = 1e-3,
+        codec: Codec | None = None,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec or Codec()
+        self.preset = preset
+        self.clock = clock
+        self.sync_period_s = sync_period_s
+        self.plant = Plant(preset)
+        ids = self.codec.node_ids
+        seed = preset.sensors.seed
+        self.drive = DriveNode("DRIVE", ids["DRIVE"])
+        self.encoder = EncoderNode("ENCODER", ids["ENCODER"], noise_deg=preset.sensors.angle_noise_deg,
+                                   rng=np.random.default_rng(seed))
+        self.pmeter = PowerMeterNode("PMETER", ids["PMETER"], noise_w=preset.sensors.power_noise_w,
+                                     rng=np.random.default_rng(seed + 1))
+        self.pressure = PressureNode("PRESS", ids["PRESS"], noise_bar=preset.sensors.pressure_noise_bar,
+                                     rng=np.random.default_rng(seed + 2))
+        self.nodes: tuple[NmtSlave, ...] = (self.drive, self.encoder, self.pmeter, self.pressure)
+        self.inbox = Inbox(self.codec, ("DRIVE_CMD", "SYNC", "NMT"))
+        self.outboxes = {node.name: Outbox(self.codec, bus, node.name) for node in self.nodes}
+        self._own_ids = frozenset().union(*(self.codec.ids_sent_by(n.name) for n in self.nodes))
+        self._sync_frames = self._frames_of_type("OnSync")
+        self._cyclic = [
+            _Cyclic(spec, self._node_of(spec), 0.0)
+            for node in self.nodes
+            for spec in self.codec.sent_by(node.name)
+            if spec.cycle_time_s and spec.send_type == "Cyclic"
+        ]
+        self._values: dict[str, Callable[[], dict[str, float]]] = {
+            "DRIVE_STATUS": lambda: self.drive.status_values(self.plant),
+            "DRIVE_STATUS2": lambda: self.drive.status2_values(self.plant),
+            "ENCODER_ANGLE": lambda: self.encoder.values(self.plant),
+            "PMETER_POWER": lambda: self.pmeter.power_values(self.plant),
+            "PMETER_ENERGY": lambda: self.pmeter.energy_values(self.plant),
+            "PRESSURE": lambda: self.pressure.values(self.plant),
+        }
+        self.syncs = 0
+        self.transmit: Callable[[can.Message], None] = self.bus.send
+        self._t0_wall: float | None = None
+
+    # ---- time ----------------------------------------------------------------------------------
+    def now(self) -> float:
+        if self.clock == "sync" or self._t0_wall is None:
+            return self.plant.time
+        return time.monotonic() - self._t0_wall
+
+    def advance(self, dt: float) -> None:
+        """Lock-step: move the plant by ``dt``, supervise the drive, send what falls due."""
+        self.plant.advance(dt)
+        now = self.plant.time
+        self.drive.supervise(self.plant, now)
+        self._send_due(now)
+
+    # ---- frames in -----------------------------------------------------------------------------
+    def handle(self, msg: can.Message) -> None:
+        """Process one received frame (ignores the emulator's own echoes)."""
+        if msg.arbitration_id in self._own_ids:
+            return
+        now = self.now()
+        decoded = self.inbox.feed(msg, now)
+        if decoded is None:
+            return
+        name = decoded.spec.name
+        if name == "DRIVE_CMD":
+            self.drive.on_command(decoded.values, now)
+            if self.clock == "realtime":
+                self.drive.supervise(self.plant, now)
+        elif name == "SYNC":
+            self.on_sync()
+        elif name == "NMT":
+            self.on_nmt(int(decoded.values["NmtCommand"]), int(decoded.values["NmtNodeId"]))
+
+    def pump(self) -> int:
+        """Handle every frame already waiting on the bus, without blocking; return how many."""
+        count = 0
+        while (msg := self.bus.recv(0.0)) is not None:
+            self.handle(msg)
+            count += 1
+        return count
+
+    def on_sync(self) -> None:
+        self.syncs += 1
+        if self.clock == "sync":
+            self.plant.advance(self.sync_period_s)
+            self.drive.supervise(self.plant, self.plant.time)
+        now = self.now()
+        for spec in self._sync_frames:
+            node = self._node_of(spec)
+            if node.operational:
+                self._send(spec, node, now)
+        if self.clock == "sync":
+            self._send_due(now)
+
+    def on_nmt(self, command: int, node_id: int) -> None:
+        for node in self.nodes:
+            if node_id in (0, node.node_id) and node.on_nmt(command):
+                self.outboxes[node.name].reset_counters()
+                if node is self.pmeter:
+                    self.pmeter.energy_offset_j = self.plant.energy_j
+        self._send_boot_ups(self.now())
+
+    # ---- frames out ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Boot every node: send the boot-up heartbeats (NMT then waits for a start command)."""
+        self._t0_wall = time.monotonic()
+        now = self.now()
+        for cyclic in self._cyclic:
+            cyclic.next_due = now
+        self._send_boot_ups(now)
+
+    def _send_boot_ups(self, now: float) -> None:
+        for node in self.nodes:
+            if node.boot_pending:
+                self.transmit(self.codec.encode(f"HEARTBEAT_{node.node_id}", {"NmtState": 0}, timestamp=now))
+                node.booted()
+
+    def _send_due(self, now: float) -> None:
+        for cyclic in self._cyclic:
+            if cyclic.next_due > now + 1e-9:
+                continue
+            period = cyclic.spec.cycle_time_s or 1.0
+            while cyclic.next_due <= now + 1e-9:
+                cyclic.next_due += period
+            is_heartbeat = cyclic.spec.name.startswith("HEARTBEAT")
+            if is_heartbeat:
+                self.transmit(self.codec.encode(cyclic.spec.name, {"NmtState": cyclic.node.nmt_state}, timestamp=now))
+            elif cyclic.node.operational:
+                self._send(cyclic.spec, cyclic.node, now)
+
+    def _send(self, spec: MessageSpec, node: NmtSlave, now: float) -> None:
+        self.transmit(self.outboxes[node.name].frame(spec.name, self._values[spec.name](), timestamp=now))
+
+    def _frames_of_type(self, send_type: str) -> tuple[MessageSpec, ...]:
+        return tuple(
+            spec for node in self.nodes for spec in self.codec.sent_by(node.name) if spec.send_type == send_type
+        )
+
+    def _node_of(self, spec: MessageSpec) -> NmtSlave:
+        for node in self.nodes:
+            if node.name in spec.senders:
+                return node
+        raise KeyError(spec.name)
+
+    # ---- serving ---------------------------------------------------------------------------------
+    def serve(self, stop: Callable[[], bool]) -> None:
+        """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, 1 ms ticks in ``realtime``."""
+        self.start()
+        if self.clock == "sync":
+            while not stop():
+                msg = self.bus.recv(0.05)
+                if msg is not None:
+                    self.handle(msg)
+            return
+        assert self._t0_wall is not None
+        deadline = self._t0_wall + REALTIME_TICK_S
+        while not stop():
+            while (remaining := deadline - time.monotonic()) > 0:
+                msg = self.bus.recv(remaining)
+                if msg is not None:
+                    self.handle(msg)
+            self.plant.advance_to(deadline - self._t0_wall)
+            now = self.now()
+            self.drive.supervise(self.plant, now)
+            self._send_due(now)
+            deadline += REALTIME_TICK_S
+            if time.monotonic() - deadline > 0.1:  # stalled (machine suspended): resynchronise
+                deadline = time.monotonic() + REALTIME_TICK_S
+
+    def describe(self) -> str:
+        lines = [f"plant emulator: preset {self.preset.name}, clock {self.clock}, SYNC period {self.sync_period_s * 1e3:g} ms"]
+        for node in self.nodes:
+            sent = ", ".join(f"{s.name} 0x{s.frame_id:03X}" for s in self.codec.sent_by(node.name))
+            lines.append(f"  node {node.node_id} {node.name}: {sent}")
+        lines.append("  listens to: NMT 0x000, SYNC 0x080, DRIVE_CMD 0x201")
+        return "\n".join(lines)

@@ -1,0 +1,108 @@
+"""The plant as an object: state, inputs and parameters around :func:`model.advance`.
+
+Holds time in integration steps, so ``advance`` never accumulates rounding drift, and exposes the
+outputs the emulated sensors publish. Fault injection changes inputs here (scales, load torque).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from plant_emulator import model as m
+from plant_emulator.params import Preset
+
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+
+class Plant:
+    """One steering gear. All quantities SI unless the name says otherwise."""
+
+    def __init__(self, preset: Preset) -> None:
+        self.preset = preset
+        self.params = preset.plant
+        self.p = preset.plant.to_array()
+        self.step_s = preset.step_s
+        self.x = np.zeros(m.N_STATES)
+        self.u = m.default_inputs()
+        self.steps = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.x[:] = 0.0
+        self.x[m.X_P1] = self.x[m.X_P2] = self.params.p_boost
+        self.x[m.X_TH] = math.radians(self.preset.initial_angle_deg)
+        self.u[:] = m.default_inputs()
+        self.u[m.U_TLOAD] = self.preset.load_torque
+        self.steps = 0
+
+    @property
+    def time(self) -> float:
+        return self.steps * self.step_s
+
+    def advance(self, dt: float) -> None:
+        """Integrate over ``dt`` (rounded to whole steps) with the inputs held."""
+        n = int(round(dt / self.step_s))
+        if n > 0:
+            m.advance(self.x, self.u, self.p, self.step_s, n)
+            self.steps += n
+
+    def advance_to(self, t: float) -> None:
+        self.advance(t - self.time)
+
+    # ---- inputs --------------------------------------------------------------------------------
+    def command_velocity(self, speed_rpm: float) -> None:
+        self.u[m.U_MODE] = m.MODE_VELOCITY
+        self.u[m.U_WREF] = speed_rpm / RAD_S_TO_RPM
+
+    def command_torque(self, torque_nm: float) -> None:
+        if self.u[m.U_MODE] != m.MODE_TORQUE:
+            self.x[m.X_IPI] = 0.0
+        self.u[m.U_MODE] = m.MODE_TORQUE
+        self.u[m.U_TREF] = torque_nm
+
+    def brake(self) -> None:
+        """Power stage off, holding brake on."""
+        self.u[m.U_MODE] = m.MODE_BRAKE
+        self.x[m.X_IPI] = 0.0
+
+    # ---- outputs -------------------------------------------------------------------------------
+    @property
+    def angle_deg(self) -> float:
+        return math.degrees(self.x[m.X_TH])
+
+    @property
+    def rudder_speed_deg_s(self) -> float:
+        return math.degrees(self.x[m.X_W])
+
+    @property
+    def motor_speed_rpm(self) -> float:
+        return float(self.x[m.X_WM]) * RAD_S_TO_RPM
+
+    @property
+    def motor_torque_nm(self) -> float:
+        return float(self.x[m.X_TE])
+
+    @property
+    def p1_bar(self) -> float:
+        return float(self.x[m.X_P1]) / 1e5
+
+    @property
+    def p2_bar(self) -> float:
+        return float(self.x[m.X_P2]) / 1e5
+
+    @property
+    def electrical_power_w(self) -> float:
+        return m.electrical_power(self.x, self.p)
+
+    @property
+    def mechanical_power_w(self) -> float:
+        return float(self.x[m.X_TE] * self.x[m.X_WM])
+
+    @property
+    def energy_j(self) -> float:
+        return float(self.x[m.X_EEL])
+
+    @property
+    def phase_current_a(self) -> float:
+        return m.phase_current_rms(self.x, self.p)
