@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Final, NamedTuple
 
 import can
 
@@ -57,9 +57,8 @@ class RxStats:
         }
 
 
-@dataclass(frozen=True, slots=True)
-class Sample:
-    """The newest accepted value of one message."""
+class Sample(NamedTuple):
+    """The newest accepted value of one message (a NamedTuple: one is built per received frame)."""
 
     values: Mapping[str, float]
     rx_time: float

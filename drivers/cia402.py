@@ -51,16 +51,30 @@ class State(enum.Enum):
         return self in (State.FAULT, State.FAULT_REACTION_ACTIVE)
 
 
+def _state_table() -> dict[int, State]:
+    """Every 7-bit pattern of the state bits (0-3, 5, 6) to its state (first match, as the profile orders them)."""
+    table = {}
+    for bits in range(0x80):
+        for state in State:
+            value, mask = state.value
+            if bits & mask == value:
+                table[bits] = state
+                break
+    return table
+
+
+_STATES: Final = _state_table()
+
+
 def decode_statusword(statusword: int) -> State:
     """The state a statusword reports.
 
     :raises ValueError: for a bit pattern that is no CiA-402 state.
     """
-    for state in State:
-        value, mask = state.value
-        if statusword & mask == value:
-            return state
-    raise ValueError(f"statusword 0x{statusword:04X} encodes no CiA-402 state")
+    state = _STATES.get(statusword & 0x6F)
+    if state is None:
+        raise ValueError(f"statusword 0x{statusword:04X} encodes no CiA-402 state")
+    return state
 
 
 class Command(enum.Enum):

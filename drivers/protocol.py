@@ -8,9 +8,10 @@ checked on decode. ``tests/test_protocol.py`` checks it against cantools bit for
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final, NamedTuple
 
 import can
 import cantools
@@ -89,9 +90,11 @@ class MessageSpec:
         raise ProtocolError(f"message {self.name} has no signal {name!r}")
 
 
-@dataclass(frozen=True, slots=True)
-class Decoded:
-    """A decoded frame: the message spec, its physical values, the counter (or None) and the time stamp."""
+class Decoded(NamedTuple):
+    """A decoded frame: the message spec, its physical values, the counter (or None) and the time stamp.
+
+    A NamedTuple, not a frozen dataclass: one is built per received frame (≈0.3 µs against ≈1.5 µs).
+    """
 
     spec: MessageSpec
     values: dict[str, float]
@@ -104,11 +107,16 @@ class Codec:
 
     :param dbc_path: the DBC to load (default: the project's own).
     :param required: messages and signals that must exist; a missing one raises :class:`ProtocolError`.
+    :param node_ids: CANopen node IDs that differ from the DBC's ``NodeId`` attributes; the COB-IDs of
+        that node's messages move with it (COB-ID = function code + node ID), as on a real CANopen bus.
     :raises ProtocolError: when the DBC cannot be parsed or lacks a required message or signal.
     """
 
     def __init__(
-        self, dbc_path: Path | str = DBC_PATH, required: Mapping[str, Iterable[str]] = REQUIRED_SIGNALS
+        self,
+        dbc_path: Path | str = DBC_PATH,
+        required: Mapping[str, Iterable[str]] = REQUIRED_SIGNALS,
+        node_ids: Mapping[str, int] | None = None,
     ) -> None:
         self.path = Path(dbc_path)
         try:
@@ -116,18 +124,29 @@ class Codec:
         except (OSError, cantools.database.UnsupportedDatabaseFormatError, cantools.database.Error) as error:
             raise ProtocolError(f"{self.path}: cannot load the DBC: {error}") from error
         self.database = db
-        self._by_name: dict[str, MessageSpec] = {}
-        self._by_id: dict[int, MessageSpec] = {}
-        for message in db.messages:
-            spec = _message_spec(message)
-            self._by_name[spec.name] = spec
-            self._by_id[spec.frame_id] = spec
-        self._check_required(required)
-        self.node_ids: dict[str, int] = {
+        dbc_node_ids = {
             node.name: int(node.dbc.attributes["NodeId"].value)
             for node in db.nodes
             if node.dbc is not None and "NodeId" in node.dbc.attributes
         }
+        self.node_ids: dict[str, int] = dict(dbc_node_ids)
+        for node, node_id in (node_ids or {}).items():
+            if node not in dbc_node_ids:
+                raise ProtocolError(f"{self.path}: no CANopen node {node!r} (nodes: {', '.join(dbc_node_ids)})")
+            if not 1 <= node_id <= 127:
+                raise ProtocolError(f"node {node}: CANopen node ID {node_id} is outside 1..127")
+            self.node_ids[node] = node_id
+        self._by_name: dict[str, MessageSpec] = {}
+        self._by_id: dict[int, MessageSpec] = {}
+        for message in db.messages:
+            spec = _remap(_message_spec(message), dbc_node_ids, self.node_ids)
+            if spec.frame_id in self._by_id:
+                raise ProtocolError(f"{self.path}: {spec.name} and {self._by_id[spec.frame_id].name} share 0x{spec.frame_id:X}")
+            self._by_name[spec.name] = spec
+            self._by_id[spec.frame_id] = spec
+        self._check_required(required)
+        self._encoders = {spec.name: _compile_encoder(spec) for spec in self._by_name.values()}
+        self._decoders = {spec.frame_id: _compile_decoder(spec) for spec in self._by_name.values()}
 
     def _check_required(self, required: Mapping[str, Iterable[str]]) -> None:
         for name, signals in required.items():
@@ -181,36 +200,17 @@ class Codec:
             dlc=spec.dlc,
             data=self.encode_payload(spec, values, counter),
             timestamp=timestamp,
+            is_rx=False,  # the sender's view; receivers' buses mark their copies as received
             check=False,
         )
 
     def encode_payload(self, spec: MessageSpec, values: Mapping[str, float], counter: int | None) -> bytes:
-        word = 0
-        given = len(values)
-        for sig in spec.signals:
-            if sig.name == CRC:
-                continue
-            if sig.name == COUNTER:
-                if counter is None:
-                    raise ProtocolError(f"{spec.name}: protected message needs a counter")
-                raw = counter % COUNTER_MODULO
-                if COUNTER in values:
-                    given -= 1
-            else:
-                try:
-                    value = values[sig.name]
-                except KeyError:
-                    raise ProtocolError(f"{spec.name}: signal {sig.name} is required") from None
-                raw = _to_raw(spec, sig, value)
-            word |= (raw & sig.mask) << sig.start
-        used = sum(1 for s in spec.signals if s.name not in (COUNTER, CRC))
-        if given > used + (CRC in values):
-            unknown = sorted(set(values) - {s.name for s in spec.signals})
-            raise ProtocolError(f"{spec.name}: unknown signal(s) {unknown}")
-        data = bytearray(word.to_bytes(spec.dlc, "little"))
+        """The payload bytes of ``spec`` for ``values`` (strict ranges), with COUNTER and CRC filled in."""
+        data = self._encoders[spec.name](values, counter)
         if spec.data_id is not None:
-            data[-1] = e2e_crc(spec.data_id, data[:-1])
-        return bytes(data)
+            crc_free = data[:-1]
+            return crc_free + bytes((e2e_crc(spec.data_id, crc_free),))
+        return data
 
     # -- decode --------------------------------------------------------------------------------
     def decode(self, msg: can.Message) -> Decoded:
@@ -229,20 +229,8 @@ class Codec:
             expected = e2e_crc(spec.data_id, data[:-1])
             if data[-1] != expected:
                 raise FrameRejected(spec.name, "crc", f"got 0x{data[-1]:02X}, expected 0x{expected:02X}")
-        word = int.from_bytes(data, "little")
-        values: dict[str, float] = {}
-        counter = None
-        for sig in spec.signals:
-            raw = (word >> sig.start) & sig.mask
-            if sig.signed and raw >> (sig.length - 1):
-                raw -= 1 << sig.length
-            if sig.integer:
-                values[sig.name] = raw
-            else:
-                values[sig.name] = raw * sig.scale + sig.offset
-            if sig.name == COUNTER:
-                counter = raw
-        return Decoded(spec, values, counter, msg.timestamp)
+        values = self._decoders[spec.frame_id](int.from_bytes(data, "little"))
+        return Decoded(spec, values, values.get(COUNTER) if spec.data_id is not None else None, msg.timestamp)
 
 
 class CounterCheck:
@@ -278,15 +266,86 @@ class CounterCheck:
         self.lost_frames += step - 1
 
 
-def _to_raw(spec: MessageSpec, sig: SignalSpec, value: float) -> int:
-    if not (sig.minimum <= value <= sig.maximum):  # also rejects NaN
-        raise ProtocolError(
-            f"{spec.name}.{sig.name} = {value!r} {sig.unit} is outside [{sig.minimum}, {sig.maximum}]"
-        )
-    raw = round((value - sig.offset) / sig.scale)
-    low = -(1 << (sig.length - 1)) if sig.signed else 0
-    high = (1 << (sig.length - 1)) - 1 if sig.signed else (1 << sig.length) - 1
-    return min(max(raw, low), high)
+def _remap(spec: MessageSpec, dbc_ids: Mapping[str, int], ids: Mapping[str, int]) -> MessageSpec:
+    """Move a node's COB-IDs with its node ID (only ids whose low 7 bits are the DBC node ID)."""
+    owners = [n for n in spec.senders if n in dbc_ids] or [n for n in spec.receivers if n in dbc_ids]
+    if len(owners) != 1:
+        return spec
+    owner = owners[0]
+    if ids[owner] == dbc_ids[owner] or spec.frame_id & 0x7F != dbc_ids[owner]:
+        return spec
+    return dataclasses.replace(spec, frame_id=spec.frame_id - dbc_ids[owner] + ids[owner])
+
+
+def heartbeat_name(codec: Codec, node: str) -> str:
+    """The heartbeat message of ``node`` (named HEARTBEAT_n in the DBC)."""
+    for spec in codec.sent_by(node):
+        if spec.name.startswith("HEARTBEAT"):
+            return spec.name
+    raise ProtocolError(f"node {node} sends no heartbeat")
+
+
+def _compile_encoder(spec: MessageSpec) -> Any:
+    """Generate ``encode(values, counter) -> bytes`` for one message: strict ranges, shifts and masks.
+
+    Code generated from the DBC's signal table (≈1 µs a frame instead of ≈5 µs interpreted).
+    """
+    lines = ["def encode(values, counter):", "    try:"]
+    names = [sig for sig in spec.signals if sig.name not in (COUNTER, CRC)]
+    for i, sig in enumerate(names):
+        lines.append(f"        v{i} = values[{sig.name!r}]")
+    lines += ["    except KeyError as missing:", "        raise _missing(spec, missing.args[0]) from None"]
+    terms = []
+    for i, sig in enumerate(names):
+        lines.append(f"    if not ({sig.minimum!r} <= v{i} <= {sig.maximum!r}):")
+        lines.append(f"        raise _out_of_range(spec, {sig.name!r}, v{i})")
+        raw = f"round(v{i})" if sig.integer else f"round((v{i} - {sig.offset!r}) / {sig.scale!r})"
+        terms.append(f"(({raw}) & {sig.mask}) << {sig.start}")
+    for sig in spec.signals:
+        if sig.name == COUNTER:
+            lines.append("    if counter is None:")
+            lines.append("        raise ProtocolError(spec.name + ': protected message needs a counter')")
+            terms.append(f"((counter & {sig.mask}) << {sig.start})")
+    lines.append(f"    if len(values) > {len(names)}:")
+    lines.append("        _check_unknown(spec, values)")
+    lines.append(f"    return ({' | '.join(terms) or '0'}).to_bytes({spec.dlc}, 'little')")
+    namespace: dict[str, Any] = {
+        "spec": spec, "_missing": _missing, "_out_of_range": _out_of_range,
+        "_check_unknown": _check_unknown, "ProtocolError": ProtocolError,
+    }
+    exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the parsed DBC only
+    return namespace["encode"]
+
+
+def _compile_decoder(spec: MessageSpec) -> Any:
+    """Generate ``decode(word) -> dict`` for one message (word = payload as a little-endian int)."""
+    lines = ["def decode(word):"]
+    items = []
+    for i, sig in enumerate(spec.signals):
+        lines.append(f"    r{i} = (word >> {sig.start}) & {sig.mask}")
+        if sig.signed:
+            lines.append(f"    if r{i} >> {sig.length - 1}:")
+            lines.append(f"        r{i} -= {1 << sig.length}")
+        items.append(f"{sig.name!r}: r{i}" if sig.integer else f"{sig.name!r}: r{i} * {sig.scale!r} + {sig.offset!r}")
+    lines.append(f"    return {{{', '.join(items)}}}")
+    namespace: dict[str, Any] = {}
+    exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the parsed DBC only
+    return namespace["decode"]
+
+
+def _missing(spec: MessageSpec, name: str) -> ProtocolError:
+    return ProtocolError(f"{spec.name}: signal {name} is required")
+
+
+def _out_of_range(spec: MessageSpec, name: str, value: Any) -> ProtocolError:
+    sig = spec.signal(name)
+    return ProtocolError(f"{spec.name}.{name} = {value!r} {sig.unit} is outside [{sig.minimum}, {sig.maximum}]")
+
+
+def _check_unknown(spec: MessageSpec, values: Mapping[str, float]) -> None:
+    unknown = sorted(set(values) - {s.name for s in spec.signals})
+    if unknown:
+        raise ProtocolError(f"{spec.name}: unknown signal(s) {unknown}")
 
 
 def _message_spec(message: cantools.database.can.Message) -> MessageSpec:
@@ -302,6 +361,9 @@ def _message_spec(message: cantools.database.can.Message) -> MessageSpec:
         raw_max = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
         minimum = float(signal.minimum) if signal.minimum is not None else raw_min * scale + offset
         maximum = float(signal.maximum) if signal.maximum is not None else raw_max * scale + offset
+        low, high = sorted(((minimum - offset) / scale, (maximum - offset) / scale))
+        if round(low) < raw_min or round(high) > raw_max:
+            raise ProtocolError(f"{message.name}.{signal.name}: range [{minimum}, {maximum}] does not fit {signal.length} bits")
         signals.append(
             SignalSpec(
                 name=signal.name,

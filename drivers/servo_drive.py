@@ -56,10 +56,13 @@ class ServoDrive:
         self.goal = Goal.DISABLED
         self._reset_phase = False
         self.last_controlword = cia402.CW_DISABLE_VOLTAGE
+        self._cached: tuple[object, float, DriveStatus] | None = None  # (sample, now, status): one decode per period
 
     def status(self, now: float) -> DriveStatus:
         """:raises StaleDataError: no recent DRIVE_STATUS. :raises ProtocolError: invalid statusword."""
         sample = self.inbox.fresh(self.STATUS, now, self.max_age_s)
+        if self._cached is not None and self._cached[0] is sample and self._cached[1] == now:
+            return self._cached[2]
         statusword = int(sample.values["Statusword"])
         try:
             state = cia402.decode_statusword(statusword)
@@ -67,7 +70,7 @@ class ServoDrive:
             raise ProtocolError(f"DRIVE_STATUS: {error}") from error
         status2 = self.inbox.latest(self.STATUS2)
         values2 = status2.values if status2 is not None else {}
-        return DriveStatus(
+        status = DriveStatus(
             state=state,
             statusword=statusword,
             mode=int(sample.values["ModeDisplay"]),
@@ -78,6 +81,8 @@ class ServoDrive:
             phase_current_a=float(values2.get("PhaseCurrentRms", 0.0)),
             age_s=now - sample.rx_time,
         )
+        self._cached = (sample, now, status)
+        return status
 
     def state(self, now: float) -> State | None:
         """The reported state, or None while no fresh status exists."""

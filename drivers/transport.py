@@ -8,7 +8,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import time
+
 import can
+from can.interfaces.virtual import VirtualBus
 
 from drivers.errors import TransportError
 
@@ -46,3 +49,47 @@ def open_bus(config: BusConfig, **overrides: Any) -> can.BusABC:
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as error:
         reason = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise TransportError(f"cannot open CAN bus {config.describe()}: {reason}") from error
+
+
+class LockstepVirtualBus(VirtualBus):
+    """python-can's VirtualBus, handing receivers a light copy that shares the payload.
+
+    VirtualBus deep-copies every frame for every receiver (≈5.5 µs of its ≈7 µs send), which was
+    40 % of a lock-step control period with the emulator in process. Senders here never touch a
+    frame after sending it, so each receiver gets its own Message (own timestamp, channel and
+    direction) around the same payload. Same channel registry: plain VirtualBus peers interoperate.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=timestamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=self.channel_id,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_fd=msg.is_fd,
+                is_rx=bus_queue is not self.queue,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator,
+                check=False,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except Exception as error:  # queue.Full
+                raise can.CanOperationError("could not send to every receiver on the virtual channel") from error
+
+
+def open_in_process_pair(channel: str) -> tuple[can.BusABC, can.BusABC]:
+    """Two ends of a private in-process bus with sender time stamps (the lock-step link)."""
+    return (
+        LockstepVirtualBus(channel=channel, preserve_timestamps=True),
+        LockstepVirtualBus(channel=channel, preserve_timestamps=True),
+    )

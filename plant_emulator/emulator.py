@@ -14,24 +14,39 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+import zlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
 import can
+import numpy as np
 
 from drivers.channel import Inbox, Outbox
-from drivers.protocol import Codec, MessageSpec
+from drivers.cia402 import State
+from drivers.protocol import Codec, MessageSpec, heartbeat_name
 from plant_emulator.nodes import DriveNode, EncoderNode, NmtSlave, PowerMeterNode, PressureNode
-from plant_emulator.params import Preset
+from plant_emulator.params import Preset, load_preset, shipped_presets
 from plant_emulator.plant import Plant
-
-import numpy as np
 
 log = logging.getLogger(__name__)
 
 ClockMode = Literal["sync", "realtime"]
 REALTIME_TICK_S = 1e-3
+EMU_RESET: Final = 1
+EMU_SELECT_PRESET: Final = 2
+EMU_REPORT: Final = 3
+EMU_DONE: Final = 0
+EMU_UNKNOWN_PRESET: Final = 1
+EMU_UNKNOWN_COMMAND: Final = 2
+
+
+def preset_hash(name: str) -> int:
+    """The 32-bit key by which EMU_CONTROL names a preset."""
+    return zlib.crc32(name.encode("utf-8"))
+
+
+_SERVICE = NmtSlave("EMULATOR", 0)  # the emulator's own service port (EMU_STATUS)
 
 
 @dataclass
@@ -55,33 +70,17 @@ class Emulator:
         clock: ClockMode = "sync",
         sync_period_s: float = 1e-3,
         codec: Codec | None = None,
+        extra_presets: Iterable[Preset] = (),
     ) -> None:
         self.bus = bus
         self.codec = codec or Codec()
-        self.preset = preset
         self.clock = clock
         self.sync_period_s = sync_period_s
-        self.plant = Plant(preset)
-        ids = self.codec.node_ids
-        seed = preset.sensors.seed
-        self.drive = DriveNode("DRIVE", ids["DRIVE"])
-        self.encoder = EncoderNode("ENCODER", ids["ENCODER"], noise_deg=preset.sensors.angle_noise_deg,
-                                   rng=np.random.default_rng(seed))
-        self.pmeter = PowerMeterNode("PMETER", ids["PMETER"], noise_w=preset.sensors.power_noise_w,
-                                     rng=np.random.default_rng(seed + 1))
-        self.pressure = PressureNode("PRESS", ids["PRESS"], noise_bar=preset.sensors.pressure_noise_bar,
-                                     rng=np.random.default_rng(seed + 2))
-        self.nodes: tuple[NmtSlave, ...] = (self.drive, self.encoder, self.pmeter, self.pressure)
-        self.inbox = Inbox(self.codec, ("DRIVE_CMD", "SYNC", "NMT"))
-        self.outboxes = {node.name: Outbox(self.codec, bus, node.name) for node in self.nodes}
-        self._own_ids = frozenset().union(*(self.codec.ids_sent_by(n.name) for n in self.nodes))
-        self._sync_frames = self._frames_of_type("OnSync")
-        self._cyclic = [
-            _Cyclic(spec, self._node_of(spec), 0.0)
-            for node in self.nodes
-            for spec in self.codec.sent_by(node.name)
-            if spec.cycle_time_s and spec.send_type == "Cyclic"
-        ]
+        self._presets = {preset_hash(p.name): p for p in (preset, *extra_presets)}
+        self._build(preset)
+        self.inbox = Inbox(self.codec, ("DRIVE_CMD", "SYNC", "NMT", "EMU_CONTROL"))
+        self.outboxes = {node.name: Outbox(self.codec, bus, node.name) for node in (*self.nodes, _SERVICE)}
+        self._own_ids = frozenset().union(*(self.codec.ids_sent_by(n.name) for n in (*self.nodes, _SERVICE)))
         self._values: dict[str, Callable[[], dict[str, float]]] = {
             "DRIVE_STATUS": lambda: self.drive.status_values(self.plant),
             "DRIVE_STATUS2": lambda: self.drive.status2_values(self.plant),
@@ -93,6 +92,44 @@ class Emulator:
         self.syncs = 0
         self.transmit: Callable[[can.Message], None] = self.bus.send
         self._t0_wall: float | None = None
+
+    def _build(self, preset: Preset) -> None:
+        self.preset = preset
+        self.plant = Plant(preset)
+        ids = self.codec.node_ids
+        seed = preset.sensors.seed
+        self.drive = DriveNode("DRIVE", ids["DRIVE"])
+        self.encoder = EncoderNode("ENCODER", ids["ENCODER"], noise_deg=preset.sensors.angle_noise_deg,
+                                   rng=np.random.default_rng(seed))
+        self.pmeter = PowerMeterNode("PMETER", ids["PMETER"], noise_w=preset.sensors.power_noise_w,
+                                     rng=np.random.default_rng(seed + 1))
+        self.pressure = PressureNode("PRESS", ids["PRESS"], noise_bar=preset.sensors.pressure_noise_bar,
+                                     rng=np.random.default_rng(seed + 2))
+        self.nodes: tuple[NmtSlave, ...] = (self.drive, self.encoder, self.pmeter, self.pressure)
+        self._heartbeats = {node.name: heartbeat_name(self.codec, node.name) for node in self.nodes}
+        self._sync_frames = self._frames_of_type("OnSync")
+        self._cyclic = [
+            _Cyclic(spec, self._node_of(spec), 0.0)
+            for node in self.nodes
+            for spec in self.codec.sent_by(node.name)
+            if spec.cycle_time_s and spec.send_type == "Cyclic"
+        ]
+
+    def reset(self, preset: Preset | None = None) -> None:
+        """Start over: fresh plant (optionally another preset), every node reboots (boot-up follows)."""
+        self._build(preset or self.preset)
+        for outbox in self.outboxes.values():
+            outbox.reset_counters()
+        self.inbox.forget()
+        self.syncs = 0
+        self.start()
+
+    def _lookup_preset(self, key: int) -> Preset | None:
+        if key not in self._presets:
+            for name in shipped_presets():
+                if preset_hash(name) == key:
+                    self._presets[key] = load_preset(name)
+        return self._presets.get(key)
 
     # ---- time ----------------------------------------------------------------------------------
     def now(self) -> float:
@@ -125,6 +162,34 @@ class Emulator:
             self.on_sync()
         elif name == "NMT":
             self.on_nmt(int(decoded.values["NmtCommand"]), int(decoded.values["NmtNodeId"]))
+        elif name == "EMU_CONTROL":
+            self.on_control(decoded.values)
+
+    def on_control(self, values: dict[str, float]) -> None:
+        command = int(values["EmuCommand"])
+        result = EMU_DONE
+        if command == EMU_RESET:
+            self.reset()
+        elif command == EMU_SELECT_PRESET:
+            preset = self._lookup_preset(int(values["EmuPresetHash"]))
+            if preset is None:
+                result = EMU_UNKNOWN_PRESET
+            else:
+                self.reset(preset)
+        elif command != EMU_REPORT:
+            result = EMU_UNKNOWN_COMMAND
+        self.transmit(
+            self.outboxes[_SERVICE.name].frame(
+                "EMU_STATUS",
+                {
+                    "EmuSequence": int(values["EmuSequence"]),
+                    "EmuResult": result,
+                    "EmuDriveState": list(State).index(self.drive.state),
+                    "EmuPresetHash": preset_hash(self.preset.name),
+                },
+                timestamp=self.now(),
+            )
+        )
 
     def pump(self) -> int:
         """Handle every frame already waiting on the bus, without blocking; return how many."""
@@ -167,7 +232,7 @@ class Emulator:
     def _send_boot_ups(self, now: float) -> None:
         for node in self.nodes:
             if node.boot_pending:
-                self.transmit(self.codec.encode(f"HEARTBEAT_{node.node_id}", {"NmtState": 0}, timestamp=now))
+                self.transmit(self.codec.encode(self._heartbeats[node.name], {"NmtState": 0}, timestamp=now))
                 node.booted()
 
     def _send_due(self, now: float) -> None:
@@ -196,6 +261,10 @@ class Emulator:
             if node.name in spec.senders:
                 return node
         raise KeyError(spec.name)
+
+    @property
+    def own_ids(self) -> frozenset[int]:
+        return self._own_ids
 
     # ---- serving ---------------------------------------------------------------------------------
     def serve(self, stop: Callable[[], bool]) -> None:

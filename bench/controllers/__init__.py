@@ -1,0 +1,37 @@
+"""Controller registry: campaign ``type`` → (parameter schema, class).
+
+Adding a controller means adding one entry here; the loop never changes.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from bench.config import ControllerSpec
+from bench.controllers.base import Command, Controller, ControllerContext, Measurement, Setpoint
+from bench.controllers.pid import PidController, PidParams
+from drivers.yamlconfig import ConfigError, build
+
+REGISTRY: dict[str, tuple[type, Any]] = {
+    "pid": (PidParams, PidController),
+}
+
+
+def check_spec(spec: ControllerSpec) -> Any:
+    """Validate a controller entry; return its parameters. :raises ValueError: with the reason."""
+    if spec.type not in REGISTRY:
+        raise ValueError(f"unknown controller type {spec.type!r} (known: {', '.join(sorted(REGISTRY))})")
+    schema, _ = REGISTRY[spec.type]
+    try:
+        return build(schema, spec.params, f"controller {spec.name}", "params")
+    except ConfigError as error:
+        raise ValueError(str(error).split(": ", 1)[1]) from None
+
+
+def make(spec: ControllerSpec, context: ControllerContext) -> Controller:
+    params = check_spec(spec)
+    _, cls = REGISTRY[spec.type]
+    controller: Controller = cls(params, context)
+    return controller
+
+
+__all__ = ["Command", "Controller", "ControllerContext", "Measurement", "Setpoint", "check_spec", "make"]

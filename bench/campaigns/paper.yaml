@@ -1,0 +1,19 @@
+# The paper's tests (plant-model.md §5): +5° and -5° steps at 0.2 s, and a 5° sine of period 5 s
+# over 10 s, on the realistic and the paper-look-alike presets.
+name: paper
+description: Seed paper Figs. 7-9 - step, negative step and sine, uncompensated PID baseline
+presets: [realistic, paper]
+tests:
+  - name: step_pos
+    reference: {type: step, amplitude_deg: 5.0, at_s: 0.2}
+    duration_s: 1.5
+  - name: step_neg
+    reference: {type: step, amplitude_deg: -5.0, at_s: 0.2}
+    duration_s: 1.5
+  - name: sine
+    reference: {type: sine, amplitude_deg: 5.0, frequency_hz: 0.2}
+    duration_s: 10.0
+controllers:
+  - name: pid
+    type: pid
+    params: {kp: 8.0, ki: 4.0, kd: 0.0}

@@ -1,0 +1,271 @@
+"""The ``bench`` command: run campaigns, serve the emulator, monitor a bus, replay a recorded log."""
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime as dt
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Iterator
+
+import can
+
+from bench.config import load_campaign, load_station
+from bench.errors import BenchError
+from bench.loop import StopRequest
+from bench.runner import run_campaign
+from drivers.channel import Inbox
+from drivers.errors import DeviceError
+from drivers.protocol import Codec
+from drivers.transport import open_bus
+from drivers.yamlconfig import ConfigError
+
+EXIT_OK, EXIT_LIMIT_FAILED, EXIT_ERROR = 0, 1, 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return EXIT_ERROR
+    try:
+        return int(args.func(args))
+    except (ConfigError, BenchError, DeviceError) as error:
+        print(f"bench: {error}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bench", description="HIL test bench for a DDVC rotary vane steering gear over CAN.")
+    sub = parser.add_subparsers(dest="command")
+
+    run = sub.add_parser("run", help="run a campaign (a shipped name or a YAML path)")
+    run.add_argument("campaign")
+    run.add_argument("--station", default=None, help="shipped station name or YAML path (default: embedded emulator)")
+    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>-<campaign>)")
+    run.add_argument("--preset", action="append", default=None, help="run on this preset instead of the campaign's (repeatable)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.set_defaults(func=cmd_run)
+
+    emulate = sub.add_parser("emulate", help="serve the plant emulator (same options as plant-emulator)", add_help=False)
+    emulate.add_argument("rest", nargs=argparse.REMAINDER)
+    emulate.set_defaults(func=lambda a: _emulate(a.rest))
+
+    monitor = sub.add_parser("monitor", help="show decoded values on a live bus, refreshing")
+    monitor.add_argument("--station", default="vcan")
+    monitor.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    monitor.add_argument("--interval", type=float, default=0.5, help="refresh interval, s")
+    monitor.set_defaults(func=cmd_monitor)
+
+    replay = sub.add_parser("replay", help="decode a recorded raw log (can.log/.asc/.blf) back into signals")
+    replay.add_argument("log", type=Path)
+    replay.add_argument("--out", type=Path, default=None, help="CSV to write (default: replay.csv beside the log)")
+    replay.set_defaults(func=cmd_replay)
+
+    listing = sub.add_parser("list", help="list shipped campaigns, stations and presets")
+    listing.set_defaults(func=cmd_list)
+    return parser
+
+
+def _emulate(rest: list[str]) -> int:
+    from plant_emulator.cli import main as emulator_main
+
+    return emulator_main(rest, prog="bench emulate")
+
+
+@contextmanager
+def _signals_stop(stop: StopRequest) -> Iterator[None]:
+    """Ctrl-C and SIGTERM request a safe stop instead of killing the loop mid-frame."""
+    def handler(signum: int, frame: object) -> None:
+        stop.request(signal.Signals(signum).name)
+        if signum == signal.SIGINT:
+            print("\nbench: stopping safely (quick stop, then disable)...", file=sys.stderr, flush=True)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    campaign = load_campaign(args.campaign)
+    if args.preset:
+        campaign = replace(campaign, presets=tuple(args.preset))
+    station = load_station(args.station)
+    out = args.out or Path("runs") / f"{dt.datetime.now():%Y%m%d-%H%M%S}-{campaign.name}"
+    stop = StopRequest()
+    progress = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    wall0 = time.perf_counter()
+    with _signals_stop(stop):
+        summary = run_campaign(campaign, station, out, stop=stop, progress=progress)
+    print_summary(summary)
+    print(f"\n{len(summary['runs'])} runs in {time.perf_counter() - wall0:.1f} s; results in {out}/summary.json")
+    return exit_code(summary)
+
+
+def exit_code(summary: dict[str, Any]) -> int:
+    outcomes = {run["outcome"] for run in summary["runs"]}
+    if summary.get("interrupted") or outcomes & {"trip", "error", "interrupted"}:
+        return EXIT_ERROR
+    return EXIT_LIMIT_FAILED if "fail" in outcomes else EXIT_OK
+
+
+SUMMARY_COLUMNS = (
+    ("dead_zone_s", "dead zone s", 1e3, "ms"),
+    ("overshoot_pct", "overshoot %", 1.0, ""),
+    ("settling_time_s", "settling s", 1.0, ""),
+    ("max_error_deg", "max err °", 1.0, ""),
+    ("iae_deg_s", "IAE °·s", 1.0, ""),
+    ("peak_power_w", "peak kW", 1e-3, ""),
+    ("energy_j", "energy kJ", 1e-3, ""),
+)
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    header = f"{'test':14s} {'controller':12s} {'preset':10s} {'outcome':9s} " + " ".join(f"{c[1]:>11s}" for c in SUMMARY_COLUMNS)
+    print(header)
+    print("-" * len(header))
+    for run in summary["runs"]:
+        cells = []
+        for key, _, scale, _unit in SUMMARY_COLUMNS:
+            value = run["metrics"].get(key)
+            if key == "dead_zone_s" and value is not None:
+                cells.append(f"{value * 1e3:8.1f} ms")
+            else:
+                cells.append(f"{value * scale:11.3f}" if value is not None else f"{'-':>11s}")
+        outcome = run["outcome"] + ("*" if run.get("trip") else "")
+        print(f"{run['test'][:14]:14s} {run['controller'][:12]:12s} {run['preset'][:10]:10s} {outcome:9s} " + " ".join(cells))
+    comparison = summary.get("comparison") or {}
+    for name, per_preset in comparison.get("controllers", {}).items():
+        for preset, values in per_preset.items():
+            dyn, power = values["dynamic_improvement_pct"], values["power_reduction_pct"]
+            print(f"{name} vs {comparison['baseline']} on {preset}: dynamic {_pct(dyn)}, motor power {_pct(power)}")
+
+
+def _pct(value: float | None) -> str:
+    return f"{value:+.1f} %" if value is not None else "n/a"
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    station = load_station(args.station)
+    if station.emulator == "in_process":
+        raise BenchError(f"station {station.name} has an in-process emulator: nothing to watch on a shared bus")
+    codec = Codec(node_ids=station.nodes.as_codec_map())
+    listen = [spec.name for spec in codec.messages]
+    inbox = Inbox(codec, listen)
+    bus = open_bus(station.bus.to_bus_config())
+    stop = StopRequest()
+    tty = sys.stdout.isatty()
+    t0 = time.monotonic()
+    next_draw = t0
+    try:
+        with _signals_stop(stop):
+            while stop.reason is None and (args.duration is None or time.monotonic() - t0 < args.duration):
+                msg = bus.recv(0.05)
+                if msg is not None:
+                    inbox.feed(msg, time.monotonic())
+                if time.monotonic() >= next_draw:
+                    next_draw += args.interval
+                    _draw(inbox, time.monotonic() - t0, tty)
+    finally:
+        bus.shutdown()
+    _draw(inbox, time.monotonic() - t0, False)
+    return EXIT_OK
+
+
+def _draw(inbox: Inbox, elapsed: float, tty: bool) -> None:
+    lines = [f"bench monitor — {elapsed:6.1f} s — rx {inbox.stats.as_dict()}"]
+    now = time.monotonic()
+    for spec in inbox.codec.messages:
+        sample = inbox.latest(spec.name)
+        if sample is None:
+            continue
+        count = inbox.stats.per_message.get(spec.name, 0)
+        values = "  ".join(f"{k}={v:g}" for k, v in sample.values.items() if k not in ("CRC",))
+        lines.append(f"  0x{spec.frame_id:03X} {spec.name:14s} n={count:<7d} age={1e3 * (now - sample.rx_time):7.1f} ms  {values}")
+    text = "\n".join(lines)
+    if tty:
+        sys.stdout.write("\x1b[H\x1b[2J" + text + "\n")
+    else:
+        sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+REPLAY_COLUMNS = (
+    "t_s", "sync_counter", "angle_deg", "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar",
+    "cmd_speed_rpm", "cmd_torque_nm", "controlword", "statusword",
+)
+_REPLAY_SOURCES = {
+    "angle_deg": ("ENCODER_ANGLE", "Angle"),
+    "motor_speed_rpm": ("DRIVE_STATUS", "VelocityActual"),
+    "motor_torque_nm": ("DRIVE_STATUS", "TorqueActual"),
+    "power_w": ("PMETER_POWER", "Power"),
+    "p1_bar": ("PRESSURE", "P1"),
+    "p2_bar": ("PRESSURE", "P2"),
+    "cmd_speed_rpm": ("DRIVE_CMD", "TargetVelocity"),
+    "cmd_torque_nm": ("DRIVE_CMD", "TargetTorque"),
+    "controlword": ("DRIVE_CMD", "Controlword"),
+    "statusword": ("DRIVE_STATUS", "Statusword"),
+}
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """One row per SYNC period: the newest valid value of each signal when the next SYNC went out."""
+    if not args.log.exists():
+        raise BenchError(f"{args.log}: no such log file")
+    codec = Codec()
+    inbox = Inbox(codec, [spec.name for spec in codec.messages])
+    out = args.out or args.log.with_name("replay.csv")
+    sync_id = codec.spec("SYNC").frame_id
+    rows = 0
+    t0: float | None = None
+    pending: list[float] | None = None
+    with out.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(REPLAY_COLUMNS)
+        for msg in can.LogReader(str(args.log)):
+            if msg.is_error_frame:
+                continue
+            t0 = msg.timestamp if t0 is None else t0
+            if msg.arbitration_id == sync_id and pending is not None:
+                writer.writerow(_replay_row(inbox, pending))
+                rows += 1
+            decoded = inbox.feed(msg, msg.timestamp)
+            if decoded is not None and decoded.spec.name == "SYNC":
+                pending = [msg.timestamp - t0, float(decoded.values["SyncCounter"])]
+        if pending is not None:
+            writer.writerow(_replay_row(inbox, pending))
+            rows += 1
+    print(f"replayed {args.log}: {rows} periods, rx {inbox.stats.as_dict()} -> {out}")
+    return EXIT_OK
+
+
+def _replay_row(inbox: Inbox, head: list[float]) -> list[float]:
+    row = list(head)
+    for column in REPLAY_COLUMNS[2:]:
+        name, signal_name = _REPLAY_SOURCES[column]
+        sample = inbox.latest(name)
+        row.append(float(sample.values[signal_name]) if sample is not None else float("nan"))
+    return row
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from bench.config import CAMPAIGNS_DIR, STATIONS_DIR
+    from plant_emulator.params import shipped_presets
+
+    print("campaigns:", ", ".join(sorted(p.stem for p in CAMPAIGNS_DIR.glob("*.yaml"))))
+    print("stations: ", ", ".join(sorted(p.stem for p in STATIONS_DIR.glob("*.yaml"))))
+    print("presets:  ", ", ".join(shipped_presets()))
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,275 @@
+"""Station and campaign files: schema, loading and the checks made before anything moves.
+
+A *station* says what is plugged in (bus, node IDs, control period, safety limits, where the
+plant is). A *campaign* says what to do (tests, controllers, presets, repeats, limits). They are
+separate files so that the same campaign runs on the emulator, on vcan0 and on the rig.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from drivers.transport import BusConfig
+from drivers.yamlconfig import ConfigError, LocatedDict, build, config_path, load_yaml, ranged
+
+PACKAGE_DIR = Path(__file__).parent
+STATIONS_DIR = PACKAGE_DIR / "stations"
+CAMPAIGNS_DIR = PACKAGE_DIR / "campaigns"
+RUDDER_LIMIT_DEG = 35.0  # SOLAS hard-over; no reference may go beyond it
+
+
+# ---- station ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BusSection:
+    interface: str = "virtual"
+    channel: str = "rudder-bench"
+    bitrate: int = ranged(1_000_000, 10_000, 8_000_000, "bit/s")
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def to_bus_config(self) -> BusConfig:
+        return BusConfig(self.interface, self.channel, self.bitrate, dict(self.options))
+
+
+@dataclass(frozen=True)
+class NodeIds:
+    drive: int = ranged(1, 1, 127)
+    encoder: int = ranged(2, 1, 127)
+    pmeter: int = ranged(3, 1, 127)
+    press: int = ranged(4, 1, 127)
+
+    def as_codec_map(self) -> dict[str, int]:
+        return {"DRIVE": self.drive, "ENCODER": self.encoder, "PMETER": self.pmeter, "PRESS": self.press}
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits enforced below every controller. Angles in degrees of rudder."""
+
+    angle_command_limit_deg: float = ranged(35.0, 1.0, 35.0, "references are clamped to this")
+    angle_trip_deg: float = ranged(36.0, 1.0, 40.0, "measured angle beyond this trips")
+    speed_limit_rpm: float = ranged(3000.0, 1.0, 3000.0, "motor speed command limit")
+    torque_limit_nm: float = ranged(47.6, 0.1, 50.0, "motor torque command limit")
+    speed_slew_rpm_per_s: float = ranged(1.0e6, 1.0, 1.0e7, "speed command slew limit")
+    torque_slew_nm_per_s: float = ranged(1.0e5, 1.0, 1.0e7, "torque command slew limit")
+    stale_periods: int = ranged(3, 1, 1000, "an OnSync sensor missing longer than this many periods trips")
+    cyclic_stale_factor: float = ranged(3.0, 1.5, 100.0, "a cyclic message older than this many cycle times trips")
+    heartbeat_timeout_s: float = ranged(0.35, 0.05, 10.0, "a node heartbeat older than this trips")
+    max_overruns: int = ranged(50, 0, 1_000_000, "more late periods than this within overrun_window_s trips")
+    overrun_window_s: float = ranged(1.0, 0.01, 3600.0)
+    enable_timeout_s: float = ranged(0.5, 0.01, 30.0, "CiA-402 enable sequence timeout")
+    stop_timeout_s: float = ranged(1.0, 0.01, 30.0, "quick stop must reach standstill in this time")
+    startup_timeout_s: float = ranged(2.0, 0.01, 60.0, "every node must answer SYNC within this after NMT start")
+
+    def __post_init__(self) -> None:
+        if self.angle_trip_deg <= self.angle_command_limit_deg:
+            raise ValueError("angle_trip_deg must be above angle_command_limit_deg")
+
+
+@dataclass(frozen=True)
+class GearSpec:
+    """Nameplate data of the gear the controllers may use (never the emulator's friction truth)."""
+
+    pump_displacement_m3_rev: float = ranged(1.0e-5, 1e-8, 1e-2)
+    vane_displacement_m3_rad: float = ranged(2.5e-3, 1e-6, 1.0)
+    rudder_inertia_kg_m2: float = ranged(50.0, 1e-3, 1e6)
+    motor_inertia_kg_m2: float = ranged(1.6e-3, 1e-6, 1.0)
+    oil_volume_m3: float = ranged(4.0e-3, 1e-6, 1.0, "both sides incl. lines")
+    bulk_modulus_pa: float = ranged(7.0e8, 1e6, 1e10)
+    leakage_m3_s_pa: float = ranged(3.0e-12, 0.0, 1e-9)
+    pump_efficiency: float = ranged(0.9, 0.1, 1.0)
+
+    @property
+    def ratio(self) -> float:
+        """Rudder rad per motor rad."""
+        return self.pump_displacement_m3_rev / (2 * math.pi * self.vane_displacement_m3_rad)
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    name: str = "station"
+    description: str = ""
+    bus: BusSection = field(default_factory=BusSection)
+    nodes: NodeIds = field(default_factory=NodeIds)
+    period_s: float = ranged(1e-3, 2e-4, 0.05, "control period = SYNC period")
+    clock: Literal["sync", "realtime"] = "sync"
+    emulator: Literal["in_process", "external", "none"] = "in_process"
+    preset: str = "realistic"
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    gear: GearSpec = field(default_factory=GearSpec)
+    response_timeout_s: float = ranged(1.0, 1e-4, 60.0, "sync clock: wall time to wait for a period's frames")
+    trace: Literal["asc", "blf", "none"] = "asc"
+
+    def __post_init__(self) -> None:
+        if self.emulator == "in_process" and self.bus.interface != "virtual":
+            raise ValueError("emulator: in_process needs bus.interface: virtual (use external for other buses)")
+        if self.clock == "sync" and self.emulator == "none":
+            raise ValueError("clock: sync needs an emulator; a real rig runs with clock: realtime")
+
+
+def load_station(name_or_path: str | None) -> StationConfig:
+    """Load a shipped station by name or a station file; None gives the embedded default."""
+    if name_or_path is None:
+        return StationConfig(name="emulated", description="embedded default: emulator on an in-process bus")
+    path = config_path(name_or_path, STATIONS_DIR, "station")
+    station = build(StationConfig, load_yaml(path), str(path))
+    return station
+
+
+# ---- campaign -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """A reference profile; which keys apply depends on ``type`` (checked in :mod:`bench.references`)."""
+
+    type: Literal["step", "sine", "ramp", "chirp", "table", "hold"]
+    amplitude_deg: float = ranged(0.0, -90.0, 90.0)
+    at_s: float = ranged(0.0, 0.0, 3600.0, "step time / start of a sine, ramp or chirp")
+    initial_deg: float = ranged(0.0, -90.0, 90.0)
+    offset_deg: float = ranged(0.0, -90.0, 90.0)
+    frequency_hz: float = ranged(0.0, 0.0, 50.0)
+    phase_deg: float = ranged(0.0, -360.0, 360.0)
+    rate_deg_s: float = ranged(0.0, -100.0, 100.0)
+    final_deg: float | None = None
+    f0_hz: float = ranged(0.05, 0.0, 50.0)
+    f1_hz: float = ranged(2.0, 0.0, 50.0)
+    sweep_s: float = ranged(10.0, 0.01, 3600.0)
+    file: str = ""
+    time_column: str = "time_s"
+    angle_column: str = "angle_deg"
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    name: str
+    reference: ReferenceSpec
+    duration_s: float = ranged(1.0, 0.01, 7200.0)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    type: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class LimitSpec:
+    """A pass/fail limit on one metric, optionally for some tests, controllers or presets only."""
+
+    metric: str
+    min: float | None = None
+    max: float | None = None
+    tests: tuple[str, ...] = ()
+    controllers: tuple[str, ...] = ()
+    presets: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.min is None and self.max is None:
+            raise ValueError(f"limit on {self.metric} needs min or max")
+
+    def applies(self, test: str, controller: str, preset: str) -> bool:
+        return (
+            (not self.tests or test in self.tests)
+            and (not self.controllers or controller in self.controllers)
+            and (not self.presets or preset in self.presets)
+        )
+
+    def passes(self, value: float | None) -> bool:
+        if value is None or math.isnan(value):
+            return False
+        return (self.min is None or value >= self.min) and (self.max is None or value <= self.max)
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    name: str
+    tests: tuple[TestSpec, ...]
+    controllers: tuple[ControllerSpec, ...]
+    description: str = ""
+    presets: tuple[str, ...] = ("realistic",)
+    repeats: int = ranged(1, 1, 1000)
+    limits: tuple[LimitSpec, ...] = ()
+    source: str = ""  # the file it came from (set by the loader)
+
+
+def load_campaign(name_or_path: str) -> CampaignConfig:
+    """Load and fully check a campaign: schema, then references, controllers, presets and limits.
+
+    :raises ConfigError: naming the file, the key and the line.
+    """
+    from bench import controllers, metrics, references  # late: these import the schema above
+    from plant_emulator.params import load_preset
+
+    path = config_path(name_or_path, CAMPAIGNS_DIR, "campaign")
+    raw = load_yaml(path)
+    campaign = build(CampaignConfig, raw, str(path))
+    source = str(path)
+    lines = _lines(raw)
+    names = [t.name for t in campaign.tests]
+    for i, test in enumerate(campaign.tests):
+        where = f"{source}, line {lines(('tests', i))}, key tests[{i}]"
+        if names.count(test.name) > 1:
+            raise ConfigError(where, f"duplicate test name {test.name!r}")
+        try:
+            reference = references.make(test.reference, base_dir=path.parent)
+        except ValueError as error:
+            raise ConfigError(f"{where}.reference", str(error)) from None
+        peak = references.peak_abs(reference, test.duration_s)
+        if peak > RUDDER_LIMIT_DEG + 1e-9:
+            raise ConfigError(
+                f"{where}.reference",
+                f"reaches {peak:.2f}° within {test.duration_s} s, beyond the ±{RUDDER_LIMIT_DEG:g}° rudder limit",
+            )
+    controller_names = [c.name for c in campaign.controllers]
+    for i, spec in enumerate(campaign.controllers):
+        where = f"{source}, line {lines(('controllers', i))}, key controllers[{i}]"
+        if controller_names.count(spec.name) > 1:
+            raise ConfigError(where, f"duplicate controller name {spec.name!r}")
+        try:
+            controllers.check_spec(spec)
+        except ValueError as error:
+            raise ConfigError(where, str(error)) from None
+    for i, preset in enumerate(campaign.presets):
+        try:
+            load_preset(resolve_preset(preset, path.parent))
+        except ConfigError as error:
+            raise ConfigError(f"{source}, line {lines(('presets', i))}, key presets[{i}]", str(error)) from None
+    for i, limit in enumerate(campaign.limits):
+        where = f"{source}, line {lines(('limits', i))}, key limits[{i}]"
+        if limit.metric not in metrics.METRIC_NAMES:
+            raise ConfigError(where, f"unknown metric {limit.metric!r} (known: {', '.join(metrics.METRIC_NAMES)})")
+        for test in limit.tests:
+            if test not in names:
+                raise ConfigError(where, f"names unknown test {test!r}")
+        for controller in limit.controllers:
+            if controller not in controller_names:
+                raise ConfigError(where, f"names unknown controller {controller!r}")
+    return _with_source(campaign, source)
+
+
+def resolve_preset(preset: str, base_dir: Path) -> str:
+    """A preset named by a relative file path is relative to the campaign file."""
+    if preset.endswith((".yaml", ".yml")) and not Path(preset).is_absolute():
+        return str(base_dir / preset)
+    return preset
+
+
+def _with_source(campaign: CampaignConfig, source: str) -> CampaignConfig:
+    from dataclasses import replace
+
+    return replace(campaign, source=source)
+
+
+def _lines(raw: Any) -> Any:
+    """Line lookup for (section, index) in the raw YAML, for messages after schema checks."""
+
+    def lookup(key: tuple[str, int]) -> int | str:
+        section, index = key
+        if isinstance(raw, LocatedDict) and isinstance(raw.get(section), list):
+            item_lines = getattr(raw[section], "item_lines", [])
+            if index < len(item_lines):
+                return item_lines[index]
+        return "?"
+
+    return lookup

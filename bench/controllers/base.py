@@ -1,0 +1,60 @@
+"""The one small interface every controller implements, and the values that cross it.
+
+The loop hands a controller the set-point and the measurement of this period and gets a motor
+command back; everything else (safety limits, CAN, recording) happens below or around it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+from bench.config import GearSpec
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    angle_deg: float
+    rate_deg_s: float = 0.0
+    accel_deg_s2: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    t: float
+    angle_deg: float
+    motor_speed_rpm: float
+    motor_torque_nm: float
+    p1_bar: float
+    p2_bar: float
+    power_w: float
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A motor command; which field counts depends on the controller's ``mode``."""
+
+    velocity_rpm: float = 0.0
+    torque_nm: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerContext:
+    """What a controller may know about the rig: nameplate data, period, output limits."""
+
+    gear: GearSpec
+    period_s: float
+    speed_limit_rpm: float
+    torque_limit_nm: float
+
+
+class Controller(Protocol):
+    mode: int  # drivers.cia402.MODE_CSV (speed output) or MODE_CST (torque output)
+
+    def reset(self) -> None:
+        """Forget all internal state (integrators, estimates); called before every run."""
+
+    def update(self, dt: float, ref: Setpoint, meas: Measurement) -> Command:
+        """One control period: ``dt`` is the period, not read from any clock."""
+
+    def internals(self) -> dict[str, float]:
+        """Internal signals worth recording (estimates, integrator), keyed with units in the name."""

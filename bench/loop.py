@@ -1,0 +1,340 @@
+"""One run on the rig: startup → enable → test → safe stop, one control period at a time.
+
+Each period does, in this order and nothing else: wait for the period (clock), send SYNC and
+collect this period's frames, read the sensors, run the safety checks, run the controller, pass
+its command through the safety layer, send DRIVE_CMD, append the row to the recorder. A trip,
+an interrupt or an exception ends the test phase; the stop phase (quick stop, then disable) always
+runs, and the drive's own watchdog covers the case where the bus itself is gone.
+"""
+from __future__ import annotations
+
+import enum
+import math
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from bench.controllers.base import Command, Controller, Measurement, Setpoint
+from bench.recorder import SignalRecorder
+from bench.references import Reference
+from bench.rig import Rig
+from bench.safety import Flag, SafetyLayer, Trip
+from drivers.cia402 import Goal, State, describe_error
+from drivers.errors import StaleDataError
+
+
+
+class Phase(enum.IntEnum):
+    STARTUP = 0
+    ENABLE = 1
+    RUN = 2
+    STOP = 3
+
+
+class Outcome(str, enum.Enum):
+    PASS = "pass"
+    FAIL = "fail"  # ran to the end but a limit failed
+    TRIP = "trip"
+    ERROR = "error"
+    INTERRUPTED = "interrupted"
+
+
+BASE_COLUMNS = (
+    "t_s", "phase", "ref_deg", "angle_deg", "error_deg", "cmd_speed_rpm", "cmd_torque_nm",
+    "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar", "energy_j",
+    "drive_state", "statusword", "safety_flags", "overrun",
+)
+DRIVE_STATES = tuple(State)
+
+
+@dataclass
+class RunResult:
+    outcome: Outcome = Outcome.PASS
+    trip: Trip | None = None
+    error: str | None = None
+    ticks_run: int = 0
+    ticks_expected: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    overruns: int = 0
+    drive_final_state: str = "unknown"
+    stop_reason: str = ""
+    transitions: list[tuple[float, str]] = field(default_factory=list)
+
+
+class _Tripped(Exception):
+    def __init__(self, trip: Trip) -> None:
+        super().__init__(trip.reason)
+        self.trip = trip
+
+
+class StopRequest:
+    """Set from a signal handler; the loop polls it once per period (no exception mid-frame)."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, reason: str) -> None:
+        self.reason = self.reason or reason
+
+
+class ControlLoop:
+    """Runs one test with one controller on one rig.
+
+    :param wait_s: wall time to wait for a period's OnSync frames (0 with an in-process emulator).
+    :param on_tick: called with (phase, test time, row) after each period (progress, live view).
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        clock: object,
+        safety: SafetyLayer,
+        controller: Controller,
+        reference: Reference,
+        duration_s: float,
+        recorder: SignalRecorder,
+        stop: StopRequest,
+        wait_s: Callable[[], float],
+        internals: Sequence[str] = (),
+        on_tick: Callable[[Phase, float, Sequence[float]], None] | None = None,
+    ) -> None:
+        self.rig = rig
+        self.clock = clock
+        self.safety = safety
+        self.controller = controller
+        self.reference = reference
+        self.duration_s = duration_s
+        self.recorder = recorder
+        self.stop = stop
+        self.wait_s = wait_s
+        self.internals = tuple(internals)
+        self.on_tick = on_tick
+        self.period_s: float = clock.period_s  # type: ignore[attr-defined]
+        self.config = rig.station.safety
+        self.result = RunResult(ticks_expected=int(round(duration_s / self.period_s)))
+        self._t_run0 = 0.0
+        self._tick = 0
+        self._last_state: State | None = None
+
+    # ---- the public entry --------------------------------------------------------------------
+    def run(self) -> RunResult:
+        wall0 = time.perf_counter()
+        self.clock.start()  # type: ignore[attr-defined]
+        self.controller.reset()
+        self.safety.reset()
+        try:
+            self._startup()
+            self._enable()
+            self._test()
+        except _Interrupted:
+            self.result.outcome = Outcome.INTERRUPTED
+        except _Tripped as tripped:
+            self.result.outcome = Outcome.TRIP
+            self.result.trip = tripped.trip
+        except Exception as error:  # noqa: BLE001 - becomes the run's ERROR outcome, with its traceback
+            self.result.outcome = Outcome.ERROR
+            self.result.error = "".join(traceback.format_exception(error)).strip()
+        except BaseException:  # KeyboardInterrupt without our handler, SystemExit: stop, then let it go
+            self.result.outcome = Outcome.INTERRUPTED
+            self._finish(wall0)
+            raise
+        self._finish(wall0)
+        return self.result
+
+    def _finish(self, wall0: float) -> None:
+        self._safe_stop()
+        self.result.wall_time_s = time.perf_counter() - wall0
+        self.result.overruns = self.clock.overruns  # type: ignore[attr-defined]
+
+    # ---- phases ------------------------------------------------------------------------------
+    def _startup(self) -> None:
+        """NMT start, then SYNC until every sensor has answered."""
+        self.rig.drive.goal = Goal.DISABLED
+        self.rig.start_nodes(0.0)
+        limit = int(math.ceil(self.config.startup_timeout_s / self.period_s))
+        for _ in range(limit):
+            now, _ = self._begin_period()
+            self._check_interrupt()
+            ready = self.rig.sensors_ready(now)
+            self._send_command(now, Command())
+            self._record(now, Phase.STARTUP, Setpoint(0.0), Command(), Flag.NONE, False)
+            if ready:
+                return
+        raise _Tripped(Trip("startup_timeout", "not every node answered SYNC after NMT start", self._now(), self._tick))
+
+    def _enable(self) -> None:
+        self.rig.drive.goal = Goal.ENABLED
+        limit = int(math.ceil(self.config.enable_timeout_s / self.period_s))
+        for _ in range(limit):
+            now, overrun = self._begin_period()
+            self._check_interrupt()
+            meas, flags = self._measure(now, require_enabled=False)
+            self._send_command(now, Command())
+            self._record(now, Phase.ENABLE, Setpoint(meas.angle_deg), Command(), flags, overrun, meas)
+            if self._last_state is State.OPERATION_ENABLED:
+                return
+        raise _Tripped(Trip("enable_timeout", f"drive still {self._state_name()} after {self.config.enable_timeout_s} s", self._now(), self._tick))
+
+    def _test(self) -> None:
+        self._t_run0 = self._now()
+        dt = self.period_s
+        for k in range(self.result.ticks_expected):
+            now, overrun = self._begin_period()
+            self._check_interrupt()
+            meas, flags = self._measure(now, require_enabled=True)
+            t = now - self._t_run0
+            angle, rate, accel = self.reference(t)
+            ref, ref_flags = self.safety.limit_reference(Setpoint(angle, rate, accel))
+            command = self.controller.update(dt, ref, meas)
+            limited, cmd_flags = self.safety.limit_command(command, self.controller.mode, meas.angle_deg, dt)
+            flags |= ref_flags | cmd_flags
+            self.safety.count(flags)
+            self._send_command(now, limited)
+            self._record(now, Phase.RUN, ref, limited, flags, overrun, meas)
+            self.result.ticks_run = k + 1
+        self.result.sim_time_s = self.result.ticks_run * dt
+
+    def _safe_stop(self) -> None:
+        """Quick stop until the drive has left its powered states, then disable; never raises."""
+        drive = self.rig.drive
+        try:
+            drive.goal = Goal.QUICK_STOP
+            limit = int(math.ceil(self.config.stop_timeout_s / self.period_s))
+            stopped_ticks = 0
+            for _ in range(limit):
+                now, _ = self._begin_period(check=False)
+                state = drive.state(now)
+                if state is not None and not state.power_enabled:
+                    drive.goal = Goal.DISABLED
+                    stopped_ticks += 1
+                self._send_command(now, Command())
+                self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False)
+                if stopped_ticks >= 3:
+                    break
+            drive.goal = Goal.DISABLED
+            now, _ = self._begin_period(check=False)
+            self._send_command(now, Command())
+            state = drive.state(now)
+            self.result.drive_final_state = state.name if state is not None else "unknown (no drive status; its watchdog brakes it)"
+        except Exception as error:  # noqa: BLE001 - the stop path must finish; reported, not raised
+            self.result.drive_final_state = f"unknown (stop failed: {type(error).__name__}: {error})"
+        finally:
+            self.recorder.flush()
+
+    # ---- one period ----------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self._tick * self.period_s
+
+    def _begin_period(self, check: bool = True) -> tuple[float, bool]:
+        now, overrun = self.clock.tick()  # type: ignore[attr-defined]
+        self._tick += 1
+        if overrun and check:
+            trip = self.safety.note_overrun(now, self._tick)
+            if trip is not None:
+                raise _Tripped(trip)
+        self.rig.cycle(now, self.wait_s())
+        return now, overrun
+
+    def _check_interrupt(self) -> None:
+        if self.stop.reason is not None:
+            self.result.stop_reason = self.stop.reason
+            raise _Interrupted()
+
+    def _measure(self, now: float, require_enabled: bool) -> tuple[Measurement, Flag]:
+        rig = self.rig
+        flags = Flag.NONE
+        try:
+            status = rig.drive.status(now)
+            encoder = rig.encoder.read(now)
+            pressure = rig.pressure.read(now)
+            power = rig.power_meter.read(now)
+        except StaleDataError as error:
+            raise _Tripped(Trip(_stale_reason(str(error)), str(error), now - self._t_run0, self._tick)) from None
+        self._note_state(status.state, now)
+        if max(encoder.age_s, pressure.age_s, status.age_s) > 0.5 * self.period_s:
+            flags |= Flag.SENSOR_HELD
+        trip = None
+        if status.fault:
+            trip = Trip("drive_fault", f"drive in {status.state.name}, error {describe_error(status.error_code)}", now, self._tick)
+        elif require_enabled and status.state is not State.OPERATION_ENABLED:
+            trip = Trip("drive_disabled", f"drive left OPERATION_ENABLED: {status.state.name}", now, self._tick)
+        elif not encoder.ok:
+            trip = Trip("encoder_error", "encoder reports an error status", now, self._tick)
+        elif not pressure.ok:
+            trip = Trip("pressure_error", "pressure transmitter out of range", now, self._tick)
+        else:
+            trip = self.safety.check_angle(encoder.angle_deg, now, self._tick)
+            if trip is None and (problem := rig.heartbeat_problem(now, self.config.heartbeat_timeout_s)):
+                trip = Trip(f"heartbeat_{problem[0].lower()}", f"{problem[0]}: {problem[1]}", now, self._tick)
+        meas = Measurement(
+            t=now,
+            angle_deg=encoder.angle_deg,
+            motor_speed_rpm=status.velocity_rpm,
+            motor_torque_nm=status.torque_nm,
+            p1_bar=pressure.p1_bar,
+            p2_bar=pressure.p2_bar,
+            power_w=power.power_w,
+        )
+        if trip is not None:
+            self._record(now, Phase.RUN if require_enabled else Phase.ENABLE, Setpoint(encoder.angle_deg), Command(), Flag.TRIPPED, False, meas)
+            raise _Tripped(trip)
+        return meas, flags
+
+    def _note_state(self, state: State, now: float) -> None:
+        if state is not self._last_state:
+            self.result.transitions.append((round(now, 6), state.name))
+            self._last_state = state
+
+    def _state_name(self) -> str:
+        return self._last_state.name if self._last_state is not None else "silent"
+
+    def _send_command(self, now: float, command: Command) -> None:
+        mode = self.controller.mode
+        msg = self.rig.drive.command(now, mode=mode, velocity_rpm=command.velocity_rpm, torque_nm=command.torque_nm)
+        self.rig.trace(msg)
+
+    def _record(
+        self,
+        now: float,
+        phase: Phase,
+        ref: Setpoint,
+        command: Command,
+        flags: Flag,
+        overrun: bool,
+        meas: Measurement | None = None,
+    ) -> None:
+        status = self.rig.inbox.latest("DRIVE_STATUS")
+        statusword = int(status.values["Statusword"]) if status is not None else -1
+        state_index = DRIVE_STATES.index(self._last_state) if self._last_state is not None else -1
+        energy = self.rig.inbox.latest("PMETER_ENERGY")
+        if meas is None:
+            nan = float("nan")
+            meas = Measurement(now, nan, nan, nan, nan, nan, nan)
+        row: list[float | int] = [
+            round(now - self._t_run0, 9), int(phase), ref.angle_deg, meas.angle_deg, ref.angle_deg - meas.angle_deg,
+            command.velocity_rpm, command.torque_nm, meas.motor_speed_rpm, meas.motor_torque_nm, meas.power_w,
+            meas.p1_bar, meas.p2_bar, float(energy.values["Energy"]) if energy is not None else float("nan"),
+            state_index, statusword, int(flags), int(overrun),
+        ]
+        if self.internals:
+            values = self.controller.internals() if phase is Phase.RUN else {}
+            row.extend(float(values.get(name, float("nan"))) for name in self.internals)
+        self.recorder.append(row)
+        if self.on_tick is not None:
+            self.on_tick(phase, now - self._t_run0, row)
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _stale_reason(message: str) -> str:
+    name = message.split(":", 1)[0]
+    return {
+        "ENCODER_ANGLE": "stale_encoder",
+        "PRESSURE": "stale_pressure",
+        "PMETER_POWER": "stale_power_meter",
+        "DRIVE_STATUS": "stale_drive",
+    }.get(name, "stale_data")

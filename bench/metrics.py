@@ -1,0 +1,169 @@
+"""Closed-loop metrics computed from recorded signals (so they work on old runs and on the rig).
+
+Inputs are the columns of ``signals.csv`` restricted to the test phase: test time ``t_s``, the
+(safety-clamped) reference ``ref_deg``, the measured ``angle_deg`` and the electrical ``power_w``.
+Thresholds are the assumed definitions of plant-model.md §7, named here once.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Final
+
+import numpy as np
+
+MOVE_THRESHOLD_DEG: Final = 0.05  # dead zone ends when the rudder has moved this far
+STICK_SPEED_DEG_S: Final = 0.1  # |rudder speed| below this counts as stuck (≈1.7e-3 rad/s)
+STICK_ERROR_DEG: Final = 0.05  # ... while |error| is above this
+SPEED_WINDOW_S: Final = 0.02  # rudder speed from the angle over this window (quantisation 0.001°)
+MIN_STICK_S: Final = 0.005  # a stuck episode shorter than this is not a stick event
+SETTLING_BAND: Final = 0.02  # settling band, share of the step
+RISE_LOW, RISE_HIGH = 0.1, 0.9
+
+METRIC_NAMES: Final = (
+    "dead_zone_s",
+    "stick_slip_s",
+    "stick_events",
+    "flat_top_s",
+    "rise_time_s",
+    "overshoot_pct",
+    "settling_time_s",
+    "iae_deg_s",
+    "rms_error_deg",
+    "max_error_deg",
+    "peak_power_w",
+    "mean_power_w",
+    "energy_j",
+    "peak_mech_power_w",
+)
+#: Metrics where smaller is better (used for improvements over the baseline).
+SMALLER_IS_BETTER: Final = frozenset(METRIC_NAMES)
+
+
+def rudder_speed(t: np.ndarray, angle: np.ndarray, window_s: float = SPEED_WINDOW_S) -> np.ndarray:
+    """Rudder speed in deg/s by a centred difference over ``window_s`` (robust to quantisation)."""
+    if len(t) < 3:
+        return np.zeros_like(angle)
+    dt = float(np.median(np.diff(t)))
+    half = max(1, int(round(window_s / dt / 2)))
+    padded = np.concatenate([np.full(half, angle[0]), angle, np.full(half, angle[-1])])
+    return (padded[2 * half:] - padded[: -2 * half]) / (2 * half * dt)
+
+
+def command_index(ref: np.ndarray) -> int | None:
+    moved = np.nonzero(np.abs(ref - ref[0]) > 1e-9)[0]
+    return int(moved[0]) if len(moved) else None
+
+
+def compute(signals: Mapping[str, np.ndarray], kind: str) -> dict[str, float | None]:
+    """All metrics of one run; ``kind`` is the reference type (step, sine, ...). None = not defined."""
+    t = np.asarray(signals["t_s"], dtype=float)
+    ref = np.asarray(signals["ref_deg"], dtype=float)
+    angle = np.asarray(signals["angle_deg"], dtype=float)
+    power = np.asarray(signals["power_w"], dtype=float)
+    out: dict[str, float | None] = {name: None for name in METRIC_NAMES}
+    if len(t) < 2:
+        return out
+    dt = float(np.median(np.diff(t)))
+    error = ref - angle
+    speed = rudder_speed(t, angle)
+    start = command_index(ref)
+    if kind == "sine" and start is None:
+        start = 0
+    if start is not None:
+        out["dead_zone_s"] = dead_zone(t, angle, start)
+        stuck_s, events = stick_slip(t, error, speed, start)
+        out["stick_slip_s"], out["stick_events"] = stuck_s, float(events)
+    window = slice(start if start is not None else 0, None)
+    err = error[window]
+    out["iae_deg_s"] = float(np.sum(np.abs(err)) * dt)
+    out["rms_error_deg"] = float(np.sqrt(np.mean(err**2)))
+    out["max_error_deg"] = float(np.max(np.abs(err)))
+    out["peak_power_w"] = float(np.max(np.abs(power)))
+    out["mean_power_w"] = float(np.mean(power))
+    out["energy_j"] = float(np.trapezoid(power, t)) if hasattr(np, "trapezoid") else float(np.trapz(power, t))
+    if "motor_speed_rpm" in signals and "motor_torque_nm" in signals:
+        mech = np.asarray(signals["motor_speed_rpm"]) * (2 * math.pi / 60) * np.asarray(signals["motor_torque_nm"])
+        out["peak_mech_power_w"] = float(np.max(np.abs(mech)))
+    if kind == "step" and start is not None:
+        out.update(step_response(t, ref, angle, start))
+    if kind == "sine":
+        out["flat_top_s"] = flat_top(t, ref, speed)
+    return out
+
+
+def dead_zone(t: np.ndarray, angle: np.ndarray, start: int) -> float | None:
+    """Time from the command to the first movement beyond MOVE_THRESHOLD_DEG."""
+    origin = angle[max(start - 1, 0)]
+    moved = np.nonzero(np.abs(angle[start:] - origin) > MOVE_THRESHOLD_DEG)[0]
+    if not len(moved):
+        return None
+    return float(t[start + moved[0]] - t[start])
+
+
+def stick_slip(t: np.ndarray, error: np.ndarray, speed: np.ndarray, start: int) -> tuple[float, int]:
+    """(time stuck while the error is large, number of stuck episodes of at least MIN_STICK_S)."""
+    dt = float(np.median(np.diff(t)))
+    stuck = (np.abs(speed[start:]) < STICK_SPEED_DEG_S) & (np.abs(error[start:]) > STICK_ERROR_DEG)
+    total = float(np.count_nonzero(stuck) * dt)
+    events = 0
+    run = 0
+    min_ticks = max(1, int(round(MIN_STICK_S / dt)))
+    for value in stuck:
+        if value:
+            run += 1
+            if run == min_ticks:
+                events += 1
+        else:
+            run = 0
+    return total, events
+
+
+def step_response(t: np.ndarray, ref: np.ndarray, angle: np.ndarray, start: int) -> dict[str, float | None]:
+    initial = float(angle[max(start - 1, 0)])
+    final = float(ref[-1])
+    step = final - initial
+    result: dict[str, float | None] = {"rise_time_s": None, "overshoot_pct": None, "settling_time_s": None}
+    if abs(step) < 1e-9:
+        return result
+    progress = (angle[start:] - initial) / step
+    tt = t[start:]
+    low = np.nonzero(progress >= RISE_LOW)[0]
+    high = np.nonzero(progress >= RISE_HIGH)[0]
+    if len(low) and len(high):
+        result["rise_time_s"] = float(tt[high[0]] - tt[low[0]])
+    result["overshoot_pct"] = float(max(0.0, (np.max(progress) - 1.0) * 100.0))
+    outside = np.nonzero(np.abs(progress - 1.0) > SETTLING_BAND)[0]
+    if not len(outside):
+        result["settling_time_s"] = 0.0
+    elif outside[-1] < len(progress) - 1:
+        result["settling_time_s"] = float(tt[outside[-1] + 1] - tt[0])
+    return result
+
+
+def flat_top(t: np.ndarray, ref: np.ndarray, speed: np.ndarray) -> float | None:
+    """Mean dwell of the rudder (|speed| < STICK_SPEED_DEG_S) around each reference reversal."""
+    dref = np.diff(ref)
+    signs = np.sign(dref)
+    reversals = [i for i in range(1, len(signs)) if signs[i] != 0 and signs[i - 1] != 0 and signs[i] != signs[i - 1]]
+    if not reversals:
+        return None
+    dwell = []
+    half_window = max(1, int(len(t) / (2 * (len(reversals) + 1))))
+    for i in reversals:
+        lo, hi = max(0, i - half_window // 2), min(len(t), i + half_window // 2)
+        stopped = np.abs(speed[lo:hi]) < STICK_SPEED_DEG_S
+        # the longest contiguous stopped stretch near the reversal
+        best = run = 0
+        for value in stopped:
+            run = run + 1 if value else 0
+            best = max(best, run)
+        dwell.append(best * float(np.median(np.diff(t))))
+    return float(np.mean(dwell))
+
+
+def improvement_pct(baseline: float | None, value: float | None) -> float | None:
+    """How much smaller ``value`` is than ``baseline``, in percent of the baseline."""
+    if baseline is None or value is None or not math.isfinite(baseline) or not math.isfinite(value) or baseline == 0:
+        return None
+    return float((baseline - value) / abs(baseline) * 100.0)

@@ -1,0 +1,172 @@
+"""Crash-safe recording: signals as CSV flushed in blocks, the raw CAN trace in two formats.
+
+A killed process leaves every block flushed so far readable (append-only text, no header to patch
+at the end). The raw trace goes through python-can's writers (ASC for CANalyzer/SavvyCAN, or BLF)
+and candump's ``.log`` (can-utils), written by a background thread from a queue, so disk I/O
+never sits on the control path; the thread's exception is re-raised at close.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import can
+import numpy as np
+
+
+class SignalRecorder:
+    """Appends one row per tick to ``signals.csv``; flushes every ``block_rows`` rows."""
+
+    def __init__(self, path: Path, columns: Sequence[str], block_rows: int = 100) -> None:
+        self.path = path
+        self.columns = tuple(columns)
+        self.block_rows = block_rows
+        self._file = path.open("w", encoding="utf-8", newline="")
+        self._file.write(",".join(self.columns) + "\n")
+        self._file.flush()
+        self._rows: list[str] = []
+        self.rows_written = 0
+
+    def append(self, row: Sequence[float | int]) -> None:
+        self._rows.append(",".join(_fmt(v) for v in row))
+        if len(self._rows) >= self.block_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._rows and not self._file.closed:
+            self._file.write("\n".join(self._rows) + "\n")
+            self._file.flush()
+            self.rows_written += len(self._rows)
+            self._rows.clear()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self.flush()
+            self._file.close()
+
+
+def _fmt(value: float | int) -> str:
+    if isinstance(value, int):
+        return str(value)
+    return format(value, ".10g")
+
+
+def read_signals(path: Path) -> dict[str, np.ndarray]:
+    """Read a signals.csv (also a truncated one from a killed run) into column arrays."""
+    text = path.read_text(encoding="utf-8")
+    lines = text.splitlines()
+    if text and not text.endswith("\n"):
+        lines = lines[:-1]  # a partial last line from a kill mid-write
+    reader = csv.reader(io.StringIO("\n".join(lines)))
+    header = next(reader)
+    rows = [row for row in reader if len(row) == len(header)]
+    data = np.array(rows, dtype=float) if rows else np.zeros((0, len(header)))
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+class TraceRecorder:
+    """The raw CAN trace: candump ``can.log`` appended in blocks, ``can.asc``/``can.blf`` after the run.
+
+    Formatting a candump line costs about 1 µs and a block write is one system call, so the trace
+    is written from the loop without a thread (a writer thread would compete for the GIL on every
+    frame). When the run ends, python-can's own ASCWriter/BLFWriter turn the log into the
+    CANalyzer/SavvyCAN formats; a killed run leaves ``can.log`` readable up to its last block,
+    and ``bench trace-convert`` (or ``can.logconvert``) makes the ASC from it later.
+    """
+
+    def __init__(self, directory: Path, fmt: str = "asc", channel: str = "can0", block_frames: int = 600) -> None:
+        self.channel = channel
+        self.log_path = directory / "can.log"
+        self.converted_path = directory / f"can.{fmt}" if fmt in ("asc", "blf") else None
+        self._file = self.log_path.open("w", encoding="ascii")
+        self._lines: list[str] = []
+        self._block = block_frames
+        self.frames = 0
+
+    @property
+    def paths(self) -> list[Path]:
+        return [self.log_path] + ([self.converted_path] if self.converted_path else [])
+
+    def __call__(self, msg: can.Message) -> None:
+        self._lines.append(candump_line(msg, self.channel))
+        if len(self._lines) >= self._block:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._lines and not self._file.closed:
+            self._file.write("".join(self._lines))
+            self._file.flush()
+            self.frames += len(self._lines)
+            self._lines.clear()
+
+    def close(self) -> None:
+        """Flush and close ``can.log`` (the ASC/BLF is made by a :class:`TraceConverter`)."""
+        if self._file.closed:
+            return
+        self.flush()
+        self._file.close()
+
+
+class TraceConverter:
+    """Turns finished ``can.log`` files into ASC/BLF in a child process, parallel to the next run.
+
+    The child (``python -m bench.recorder SRC DST``) converts with python-can's LogReader and
+    ASCWriter/BLFWriter; a process, not a thread, keeps the work off the control loop's GIL.
+    :meth:`wait` raises if any conversion failed, with the child's message.
+    """
+
+    def __init__(self) -> None:
+        self._jobs: list[tuple[Path, subprocess.Popen[bytes]]] = []
+
+    def submit(self, trace: TraceRecorder) -> None:
+        if trace.converted_path is None:
+            return
+        command = [sys.executable, "-m", "bench.recorder", str(trace.log_path), str(trace.converted_path)]
+        self._jobs.append((trace.converted_path, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)))
+
+    def wait(self) -> int:
+        """Wait for every conversion; return the number of files written."""
+        failures = []
+        for path, job in self._jobs:
+            _, stderr = job.communicate()
+            if job.returncode != 0:
+                failures.append(f"{path}: {stderr.decode(errors='replace').strip().splitlines()[-1:] or 'failed'}")
+        done = len(self._jobs)
+        self._jobs = []
+        if failures:
+            raise RuntimeError("converting the raw trace failed: " + "; ".join(failures))
+        return done
+
+
+def candump_line(msg: can.Message, channel: str) -> str:
+    """One line as candump -L (and python-can's CanutilsLogWriter) writes it."""
+    if msg.is_error_frame:
+        return f"({msg.timestamp:f}) {channel} 20000080#{msg.data.hex().upper()}\n"
+    ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+    direction = "R" if msg.is_rx else "T"
+    if msg.is_remote_frame:
+        return f"({msg.timestamp:f}) {channel} {ident}#R {direction}\n"
+    if msg.is_fd:
+        flags = (1 if msg.bitrate_switch else 0) | (2 if msg.error_state_indicator else 0)
+        return f"({msg.timestamp:f}) {channel} {ident}##{flags:X}{msg.data.hex().upper()} {direction}\n"
+    return f"({msg.timestamp:f}) {channel} {ident}#{msg.data.hex().upper()} {direction}\n"
+
+
+def convert_log(source: Path, target: Path) -> int:
+    """Rewrite a raw log in another format with python-can's reader and writer; return the frame count."""
+    count = 0
+    with can.Logger(str(target)) as writer:
+        for msg in can.LogReader(str(source)):
+            writer.on_message_received(msg)
+            count += 1
+    return count
+
+
+if __name__ == "__main__":  # python -m bench.recorder SRC DST: the TraceConverter's child
+    if len(sys.argv) != 3:
+        raise SystemExit("usage: python -m bench.recorder SRC.log DST.asc|DST.blf")
+    convert_log(Path(sys.argv[1]), Path(sys.argv[2]))

@@ -1,0 +1,149 @@
+"""Reference profiles, pure functions of time: angle, rate and acceleration in degrees.
+
+Analytic derivatives are given where they exist (sine, chirp, ramp); a step's derivatives are zero
+(controllers that need a smooth reference prefilter it themselves, see plant-model.md §6.4).
+"""
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from bench.config import ReferenceSpec
+
+Reference = Callable[[float], tuple[float, float, float]]
+
+_KEYS = {
+    "step": {"amplitude_deg", "at_s", "initial_deg"},
+    "sine": {"amplitude_deg", "frequency_hz", "offset_deg", "phase_deg", "at_s"},
+    "ramp": {"rate_deg_s", "at_s", "initial_deg", "final_deg"},
+    "chirp": {"amplitude_deg", "f0_hz", "f1_hz", "sweep_s", "offset_deg", "at_s"},
+    "table": {"file", "time_column", "angle_column", "at_s"},
+    "hold": {"initial_deg"},
+}
+_DEFAULTS = ReferenceSpec(type="hold")
+
+
+def make(spec: ReferenceSpec, base_dir: Path = Path(".")) -> Reference:
+    """Build the reference function; :raises ValueError: keys that do not fit the type, bad table."""
+    allowed = _KEYS[spec.type] | {"type"}
+    for key in ReferenceSpec.__dataclass_fields__:
+        if key not in allowed and getattr(spec, key) != getattr(_DEFAULTS, key):
+            raise ValueError(f"key {key!r} does not apply to a {spec.type} reference (keys: {', '.join(sorted(allowed))})")
+    if spec.type == "step":
+        return _step(spec.initial_deg, spec.amplitude_deg, spec.at_s)
+    if spec.type == "sine":
+        if spec.frequency_hz <= 0:
+            raise ValueError("a sine needs frequency_hz > 0")
+        return _sine(spec.amplitude_deg, spec.frequency_hz, spec.offset_deg, math.radians(spec.phase_deg), spec.at_s)
+    if spec.type == "ramp":
+        if spec.rate_deg_s == 0:
+            raise ValueError("a ramp needs rate_deg_s != 0")
+        return _ramp(spec.initial_deg, spec.rate_deg_s, spec.at_s, spec.final_deg)
+    if spec.type == "chirp":
+        return _chirp(spec.amplitude_deg, spec.f0_hz, spec.f1_hz, spec.sweep_s, spec.offset_deg, spec.at_s)
+    if spec.type == "table":
+        return _table(base_dir / spec.file, spec.time_column, spec.angle_column, spec.at_s)
+    return lambda t: (spec.initial_deg, 0.0, 0.0)
+
+
+def peak_abs(reference: Reference, duration_s: float, dt: float = 1e-3) -> float:
+    return max(abs(reference(k * dt)[0]) for k in range(int(duration_s / dt) + 1))
+
+
+def command_time(reference: Reference, duration_s: float, dt: float = 1e-3) -> float | None:
+    """First time the reference leaves its initial value (the 'command' of a dead-zone metric)."""
+    r0 = reference(0.0)[0]
+    for k in range(int(duration_s / dt) + 1):
+        t = k * dt
+        if abs(reference(t)[0] - r0) > 1e-9 or abs(reference(t)[1]) > 1e-9:
+            return t
+    return None
+
+
+def _step(initial: float, amplitude: float, at: float) -> Reference:
+    def reference(t: float) -> tuple[float, float, float]:
+        return (initial + amplitude if t >= at - 1e-12 else initial, 0.0, 0.0)
+
+    return reference
+
+
+def _sine(amplitude: float, frequency: float, offset: float, phase: float, at: float) -> Reference:
+    w = 2 * math.pi * frequency
+
+    def reference(t: float) -> tuple[float, float, float]:
+        if t < at:
+            return (offset + amplitude * math.sin(phase), 0.0, 0.0)
+        arg = w * (t - at) + phase
+        return (offset + amplitude * math.sin(arg), amplitude * w * math.cos(arg), -amplitude * w * w * math.sin(arg))
+
+    return reference
+
+
+def _ramp(initial: float, rate: float, at: float, final: float | None) -> Reference:
+    def reference(t: float) -> tuple[float, float, float]:
+        if t < at:
+            return (initial, 0.0, 0.0)
+        value = initial + rate * (t - at)
+        if final is not None and (value - final) * rate >= 0:
+            return (final, 0.0, 0.0)
+        return (value, rate, 0.0)
+
+    return reference
+
+
+def _chirp(amplitude: float, f0: float, f1: float, sweep: float, offset: float, at: float) -> Reference:
+    """Linear chirp: instantaneous frequency f0 → f1 over ``sweep`` seconds, then holds f1."""
+    k = (f1 - f0) / sweep
+
+    def reference(t: float) -> tuple[float, float, float]:
+        if t < at:
+            return (offset, 0.0, 0.0)
+        tau = min(t - at, sweep)
+        extra = t - at - tau
+        phase = 2 * math.pi * (f0 * tau + 0.5 * k * tau * tau + f1 * extra)
+        freq = f0 + k * tau
+        w = 2 * math.pi * freq
+        dw = 2 * math.pi * k if extra == 0 else 0.0
+        return (
+            offset + amplitude * math.sin(phase),
+            amplitude * w * math.cos(phase),
+            amplitude * (dw * math.cos(phase) - w * w * math.sin(phase)),
+        )
+
+    return reference
+
+
+def _table(path: Path, time_column: str, angle_column: str, at: float) -> Reference:
+    try:
+        with path.open(newline="", encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+    except FileNotFoundError:
+        raise ValueError(f"reference table {path} not found") from None
+    if not rows:
+        raise ValueError(f"reference table {path} is empty")
+    for column in (time_column, angle_column):
+        if column not in rows[0]:
+            raise ValueError(f"reference table {path} has no column {column!r} (columns: {', '.join(rows[0])})")
+    try:
+        times = np.array([float(r[time_column]) for r in rows])
+        angles = np.array([float(r[angle_column]) for r in rows])
+    except ValueError as error:
+        raise ValueError(f"reference table {path}: {error}") from None
+    if np.any(np.diff(times) <= 0):
+        raise ValueError(f"reference table {path}: {time_column} must increase strictly")
+    slopes = np.diff(angles) / np.diff(times)
+
+    def reference(t: float) -> tuple[float, float, float]:
+        tau = t - at
+        if tau <= times[0]:
+            return (float(angles[0]), 0.0, 0.0)
+        if tau >= times[-1]:
+            return (float(angles[-1]), 0.0, 0.0)
+        i = int(np.searchsorted(times, tau, side="right")) - 1
+        return (float(angles[i] + slopes[i] * (tau - times[i])), float(slopes[i]), 0.0)
+
+    return reference

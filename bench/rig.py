@@ -1,0 +1,182 @@
+"""The bench's side of the bus: one bus handle, the drivers, SYNC production and frame collection.
+
+``cycle(now)`` is the bus half of a control period: send SYNC, then collect this period's
+frames. With an in-process emulator the peer is pumped synchronously (lock-step, no threads);
+over a real or external bus it waits for the period's OnSync frames, bounded by a timeout.
+Every frame seen or sent goes to the raw trace.
+"""
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from bench.config import StationConfig
+from drivers.channel import NMT_START, NMT_STATE_OPERATIONAL, SYNC_COUNTER_MAX, Inbox, Outbox
+from drivers.errors import DeviceTimeoutError, StaleDataError
+from drivers.protocol import Codec, heartbeat_name
+from drivers.sensors import Encoder, PowerMeter, PressureSensor
+from drivers.servo_drive import ServoDrive
+
+BENCH = "BENCH"
+DEVICE_NODES = ("DRIVE", "ENCODER", "PMETER", "PRESS")
+
+
+@dataclass(frozen=True, slots=True)
+class EmuAnswer:
+    result: int
+    drive_state_index: int
+    preset_hash: int
+
+
+class Rig:
+    """Drivers for drive, encoder, power meter and pressure sensor on one bus.
+
+    :param peer_pump: for an in-process emulator: handles everything the bench sent (lock-step).
+    :param trace: called with every frame sent or received (the raw CAN trace), off the decisions.
+    """
+
+    def __init__(
+        self,
+        station: StationConfig,
+        codec: Codec,
+        bus: can.BusABC,
+        peer_pump: Callable[[], object] | None = None,
+        trace: Callable[[can.Message], None] | None = None,
+    ) -> None:
+        self.station = station
+        self.codec = codec
+        self.bus = bus
+        self.peer_pump = peer_pump
+        self.trace = trace or (lambda msg: None)
+        period = station.period_s
+        safety = station.safety
+        listen = [spec.name for spec in codec.messages if BENCH in spec.receivers]
+        self.inbox = Inbox(codec, listen)
+        self.outbox = Outbox(codec, bus, BENCH)
+        on_sync_age = safety.stale_periods * period + 1e-9
+
+        def cyclic_age(name: str) -> float:
+            cycle = codec.spec(name).cycle_time_s or period
+            return max(safety.cyclic_stale_factor * cycle, on_sync_age)
+
+        self.drive = ServoDrive(self.inbox, self.outbox, on_sync_age)
+        self.encoder = Encoder(self.inbox, on_sync_age)
+        self.pressure = PressureSensor(self.inbox, on_sync_age)
+        self.power_meter = PowerMeter(self.inbox, cyclic_age("PMETER_POWER"))
+        self._own_ids = codec.ids_sent_by(BENCH)
+        self._on_sync_ids = frozenset(
+            spec.frame_id for spec in codec.messages if spec.send_type == "OnSync" and BENCH in spec.receivers
+        )
+        self._heartbeats = {node: heartbeat_name(codec, node) for node in DEVICE_NODES}
+        self._sync_counter = 0
+        self._emu_sequence = 0
+        self.sync_response_timeouts = 0
+
+    # ---- one period ------------------------------------------------------------------------------
+    def send(self, name: str, values: dict[str, float], now: float) -> can.Message:
+        msg = self.outbox.send(name, values, timestamp=now)
+        self.trace(msg)
+        return msg
+
+    def cycle(self, now: float, wait_s: float) -> int:
+        """Send SYNC and collect this period's frames; return how many frames arrived.
+
+        ``wait_s`` bounds the wall time spent waiting for the OnSync frames (0 for in-process).
+        """
+        self._sync_counter = self._sync_counter % SYNC_COUNTER_MAX + 1
+        self.send("SYNC", {"SyncCounter": self._sync_counter}, now)
+        if self.peer_pump is not None:
+            self.peer_pump()
+            return self._drain(now)
+        return self._collect(now, wait_s)
+
+    def _drain(self, now: float) -> int:
+        count = 0
+        while (msg := self.bus.recv(0.0)) is not None:
+            count += self._take(msg, now)
+        return count
+
+    def _collect(self, now: float, wait_s: float) -> int:
+        waiting = set(self._on_sync_ids)
+        count = 0
+        deadline = time.perf_counter() + wait_s
+        while waiting:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                self.sync_response_timeouts += 1
+                break
+            msg = self.bus.recv(remaining)
+            if msg is None:
+                continue
+            count += self._take(msg, now)
+            if msg.arbitration_id in waiting and self.inbox.latest(self.codec.spec_by_id(msg.arbitration_id).name) is not None:
+                waiting.discard(msg.arbitration_id)
+        return count + self._drain(now)
+
+    def _take(self, msg: can.Message, now: float) -> int:
+        if msg.arbitration_id in self._own_ids and not msg.is_extended_id:
+            return 0  # our own frame echoed (udp_multicast); already traced when sent
+        self.trace(msg)
+        self.inbox.feed(msg, now)
+        return 1
+
+    # ---- NMT and heartbeats ------------------------------------------------------------------------
+    def start_nodes(self, now: float) -> None:
+        self.send("NMT", {"NmtCommand": NMT_START, "NmtNodeId": 0}, now)
+
+    def heartbeat_problem(self, now: float, timeout_s: float) -> tuple[str, str] | None:
+        """(node, detail) of the first node whose heartbeat is missing, old, or not operational."""
+        for node, name in self._heartbeats.items():
+            sample = self.inbox.latest(name)
+            if sample is None:
+                continue  # not seen yet: startup checks answers, not heartbeats
+            age = now - sample.rx_time
+            if age > timeout_s:
+                return node, f"no heartbeat for {age * 1e3:.0f} ms"
+            if int(sample.values["NmtState"]) != NMT_STATE_OPERATIONAL:
+                return node, f"NMT state {int(sample.values['NmtState'])}"
+        return None
+
+    def sensors_ready(self, now: float) -> bool:
+        try:
+            self.encoder.read(now)
+            self.pressure.read(now)
+            self.power_meter.read(now)
+            self.drive.status(now)
+        except StaleDataError:
+            return False
+        return True
+
+    # ---- emulator service port ---------------------------------------------------------------------
+    def emulator_control(self, command: int, preset_name: str = "", timeout_s: float = 2.0) -> EmuAnswer:
+        """Send EMU_CONTROL and wait for the matching EMU_STATUS (external emulators only).
+
+        :raises DeviceTimeoutError: no emulator answered (a real rig never does).
+        """
+        self._emu_sequence = (self._emu_sequence + 1) % 65536
+        sequence = self._emu_sequence
+        self.send(
+            "EMU_CONTROL",
+            {"EmuCommand": command, "EmuArgument": 0, "EmuPresetHash": zlib.crc32(preset_name.encode()), "EmuSequence": sequence},
+            0.0,
+        )
+        status_id = self.codec.spec("EMU_STATUS").frame_id
+        deadline = time.perf_counter() + timeout_s
+        while (remaining := deadline - time.perf_counter()) > 0:
+            msg = self.bus.recv(remaining)
+            if msg is None or msg.arbitration_id != status_id:
+                continue
+            values = self.codec.decode(msg).values
+            if int(values["EmuSequence"]) == sequence:
+                return EmuAnswer(int(values["EmuResult"]), int(values["EmuDriveState"]), int(values["EmuPresetHash"]))
+        raise DeviceTimeoutError(f"no EMU_STATUS within {timeout_s} s: is a plant emulator on {self.station.bus.channel}?")
+
+    def reset_link(self) -> None:
+        """Forget received values and counters (the peer rebooted)."""
+        self.inbox.forget()
+        self.outbox.reset_counters()
+        self._sync_counter = 0

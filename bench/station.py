@@ -1,0 +1,60 @@
+"""Composition root: turns a station file into a live connection (bus, codec, emulator or not).
+
+The only place in the bench that knows the plant emulator exists: ``emulator: in_process`` builds
+one on a private in-process bus and pumps it lock-step; ``external`` talks to a ``plant-emulator``
+process over the station's bus (presets selected with EMU_CONTROL); ``none`` is the real rig.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from dataclasses import dataclass
+
+import can
+
+from bench.config import StationConfig
+from drivers.protocol import Codec
+from drivers.transport import open_bus, open_in_process_pair
+from plant_emulator.emulator import Emulator
+from plant_emulator.params import Preset
+
+_channel_numbers = itertools.count(1)
+
+
+@dataclass
+class Connection:
+    station: StationConfig
+    codec: Codec
+    bus: can.BusABC
+    emulator: Emulator | None = None
+    _peer_bus: can.BusABC | None = None
+
+    @property
+    def in_process(self) -> bool:
+        return self.emulator is not None
+
+    def close(self) -> None:
+        self.bus.shutdown()
+        if self._peer_bus is not None:
+            self._peer_bus.shutdown()
+
+
+def make_codec(station: StationConfig) -> Codec:
+    return Codec(node_ids=station.nodes.as_codec_map())
+
+
+def connect(station: StationConfig, codec: Codec, preset: Preset | None = None) -> Connection:
+    """Open the station's bus; with ``emulator: in_process`` also build the emulator for ``preset``.
+
+    :raises TransportError: the bus cannot be opened.
+    """
+    if station.emulator == "in_process":
+        if preset is None:
+            raise ValueError("an in-process emulator needs a preset")
+        # a private channel per connection: parallel runs and tests never share a virtual bus
+        channel = f"{station.bus.channel}-{os.getpid()}-{next(_channel_numbers)}"
+        bus, peer_bus = open_in_process_pair(channel)
+        emulator = Emulator(peer_bus, preset, clock="sync", sync_period_s=station.period_s, codec=codec)
+        emulator.start()
+        return Connection(station, codec, bus, emulator, peer_bus)
+    return Connection(station, codec, open_bus(station.bus.to_bus_config()))

@@ -1,0 +1,10 @@
+# The emulator in another process on the same machine, over python-can's udp_multicast bus
+# (no kernel CAN needed). Start it first:  plant-emulator --interface udp_multicast --clock sync
+name: udp
+description: External plant-emulator process over udp_multicast, lock-step on SYNC
+bus:
+  interface: udp_multicast
+  channel: 239.74.163.2
+period_s: 0.001
+clock: sync
+emulator: external

@@ -1,0 +1,94 @@
+"""``plant-emulator``: serve the emulated steering gear on a CAN bus until Ctrl-C or SIGTERM."""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from drivers.errors import DeviceError
+from drivers.protocol import Codec
+from drivers.transport import BusConfig, open_bus
+from drivers.yamlconfig import ConfigError
+from plant_emulator.emulator import Emulator
+from plant_emulator.params import load_preset, parameter_docs, shipped_presets
+
+
+def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description="Emulated DDVC rudder rig answering on a CAN bus exactly as the rig does.")
+    parser.add_argument("--interface", default="udp_multicast", help="python-can interface (udp_multicast, socketcan, virtual, ...)")
+    parser.add_argument("--channel", default=None, help="channel (vcan0, can0, a multicast group); default per interface")
+    parser.add_argument("--port", type=int, default=None, help="udp_multicast port")
+    parser.add_argument("--bitrate", type=int, default=1_000_000)
+    parser.add_argument("--preset", default="realistic", help=f"preset name ({', '.join(shipped_presets())}) or YAML file")
+    parser.add_argument("--clock", choices=("sync", "realtime"), default="sync",
+                        help="sync: each SYNC advances one period (repeatable); realtime: follow the wall clock")
+    parser.add_argument("--sync-period", type=float, default=1e-3, help="plant time per SYNC in sync mode, s (the bench's period)")
+    parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID", help="CANopen node ID, e.g. DRIVE=5")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
+    parser.add_argument("--state-file", type=Path, default=None, help="write the final drive state as JSON here on exit")
+    parser.add_argument("--list-params", action="store_true", help="list the plant parameters a preset may set, and exit")
+    return parser
+
+
+def default_channel(interface: str) -> str:
+    if interface == "udp_multicast":
+        from can.interfaces.udp_multicast import UdpMulticastBus
+
+        return str(UdpMulticastBus.DEFAULT_GROUP_IPv4)
+    if interface == "socketcan":
+        return "vcan0"
+    return "rudder-bench"
+
+
+def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
+    args = build_parser(prog).parse_args(argv)
+    if args.list_params:
+        for name, default, doc in parameter_docs():
+            print(f"{name:16s} {default!s:>14s}  {doc}")
+        return 0
+    try:
+        node_ids = dict(_parse_node_id(item) for item in args.node_id)
+        preset = load_preset(args.preset)
+        codec = Codec(node_ids=node_ids)
+        options = {"port": args.port} if args.port is not None else {}
+        config = BusConfig(args.interface, args.channel or default_channel(args.interface), args.bitrate, options)
+        bus = open_bus(config)
+    except (ConfigError, DeviceError, ValueError) as error:
+        print(f"plant-emulator: {error}", file=sys.stderr)
+        return 2
+    emulator = Emulator(bus, preset, clock=args.clock, sync_period_s=args.sync_period, codec=codec)
+    stop_at = time.monotonic() + args.duration if args.duration else None
+    stopping = {"flag": False}
+
+    def request_stop(signum: int, frame: object) -> None:
+        stopping["flag"] = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    print(emulator.describe(), flush=True)
+    print(f"  serving on {config.describe()} — Ctrl-C to stop", flush=True)
+    try:
+        emulator.serve(lambda: stopping["flag"] or (stop_at is not None and time.monotonic() >= stop_at))
+    finally:
+        state = {"drive_state": emulator.drive.state.name, "error_code": emulator.drive.error_code,
+                 "plant_time_s": emulator.plant.time, "syncs": emulator.syncs, "rx": emulator.inbox.stats.as_dict(),
+                 "angle_deg": emulator.plant.angle_deg}
+        if args.state_file is not None:
+            args.state_file.write_text(json.dumps(state, indent=2) + "\n", encoding="utf-8")
+        bus.shutdown()
+        print(f"plant emulator stopped: drive {state['drive_state']}, {emulator.syncs} SYNCs, plant time {emulator.plant.time:.3f} s", flush=True)
+    return 0
+
+
+def _parse_node_id(text: str) -> tuple[str, int]:
+    node, _, value = text.partition("=")
+    if not value.isdigit():
+        raise ValueError(f"--node-id {text!r}: expected NODE=ID, e.g. DRIVE=5")
+    return node.upper(), int(value)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
