@@ -79,6 +79,24 @@ def _bulk_modulus(p_abs: float, p: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, fastmath=False)
+def lugre(w: float, z: float, tc: float, ts: float, ws: float, sigma0: float, sigma1: float, sigma2: float,
+          wd: float) -> tuple[float, float]:
+    """LuGre friction (Canudas de Wit et al. 1995): returns (dz/dt, friction force or torque).
+
+    dz/dt = w − σ0·|w|·z / Tss(w),  Tss = Tc + (Ts − Tc)·exp(−(w/ws)²),
+    F = σ0·z + σ1(w)·dz/dt + σ2·w,  σ1(w) = σ1·exp(−(w/wd)²) when wd > 0 (taper), else σ1.
+    """
+    r = w / ws
+    t_ss = tc + (ts - tc) * math.exp(-r * r)
+    dz = w - sigma0 * abs(w) * z / t_ss
+    s1 = sigma1
+    if wd > 0.0:
+        rd = w / wd
+        s1 = sigma1 * math.exp(-rd * rd)
+    return dz, sigma0 * z + s1 * dz + sigma2 * w
+
+
+@numba.njit(cache=True, fastmath=False)
 def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
     """dx = f(x, u, p) for the first N_DYN states (the others are left alone)."""
     wm = x[X_WM]
@@ -154,15 +172,9 @@ def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray) -> 
 
     # --- LuGre rudder friction -----------------------------------------------------------------
     ts = p[TS_POS] if w >= 0.0 else p[TS_NEG]
-    rs = w / p[WS]
-    t_ss = p[TC] + (ts - p[TC]) * math.exp(-rs * rs)
-    dz = w - p[SIGMA0] * abs(w) * z / t_ss
-    sigma1 = p[SIGMA1]
-    if p[WD] > 0.0:
-        rd = w / p[WD]
-        sigma1 = sigma1 * math.exp(-rd * rd)
+    dz, t_lugre = lugre(w, z, p[TC], ts, p[WS], p[SIGMA0], p[SIGMA1], p[SIGMA2], p[WD])
     f_scale = u[U_FSCALE]
-    t_fr = f_scale * (p[SIGMA0] * z + sigma1 * dz + p[SIGMA2] * w)
+    t_fr = f_scale * t_lugre
 
     # --- end stops -----------------------------------------------------------------------------
     t_stop = 0.0

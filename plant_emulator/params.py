@@ -29,7 +29,7 @@ class PlantParams:
     ki_speed: float = ranged(31.0, 0.0, 1e4, "drive speed loop I gain, N·m/rad")
     torque_limit: float = ranged(47.6, 0.1, 1000.0, "drive torque limit (peak torque), N·m")
     accel_limit: float = ranged(0.0, 0.0, 1e6, "speed set-point slew limit, rad/s² (0 = off)")
-    brake_damping: float = ranged(2.0, 0.0, 100.0, "holding brake as viscous drag while disabled, N·m·s/rad")
+    brake_damping: float = ranged(2.0, 0.0, 20.0, "holding brake as viscous drag while disabled, N·m·s/rad")
     tc_m: float = ranged(0.0, 0.0, 100.0, "motor-shaft Coulomb friction, N·m (0 = off)")
     ts_m: float = ranged(0.0, 0.0, 100.0, "motor-shaft breakaway friction, N·m")
     ws_m: float = ranged(1.0, 1e-6, 1e4, "motor-shaft Stribeck speed, rad/s")

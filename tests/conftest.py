@@ -1,0 +1,112 @@
+"""Shared fixtures: the real DBC codec, private buses, and external emulator processes.
+
+Every test gets its own virtual channel and its own udp_multicast port, so tests never hear
+each other; an autouse fixture checks that no virtual channel leaks out of a test.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from drivers.protocol import Codec
+from drivers.transport import BusConfig, open_bus, open_in_process_pair
+from plant_emulator.emulator import Emulator
+from plant_emulator.params import load_preset
+
+ROOT = Path(__file__).resolve().parent.parent
+_ports = itertools.count(43200 + (os.getpid() % 500) * 10)
+
+
+@pytest.fixture(scope="session")
+def codec() -> Codec:
+    return Codec()
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_virtual_channels() -> Iterator[None]:
+    from can.interfaces import virtual
+
+    before = set(virtual.channels)
+    yield
+    leaked = set(virtual.channels) - before
+    assert not leaked, f"virtual bus channels left open: {leaked}"
+
+
+@pytest.fixture
+def udp_port() -> int:
+    return next(_ports)
+
+
+class InProcessRig:
+    """A bench-side bus and an emulator on one private lock-step channel."""
+
+    def __init__(self, codec: Codec, preset: str = "realistic", period_s: float = 1e-3) -> None:
+        self.bus, self.peer = open_in_process_pair(f"test-{os.getpid()}-{next(_ports)}")
+        self.emulator = Emulator(self.peer, load_preset(preset), clock="sync", sync_period_s=period_s, codec=codec)
+        self.emulator.start()
+
+    def close(self) -> None:
+        self.bus.shutdown()
+        self.peer.shutdown()
+
+
+@pytest.fixture
+def rig(codec: Codec) -> Iterator[InProcessRig]:
+    setup = InProcessRig(codec)
+    yield setup
+    setup.close()
+
+
+class EmulatorProcess:
+    """``plant-emulator`` in a separate process on udp_multicast; stopped with SIGINT."""
+
+    def __init__(self, port: int, *extra: str) -> None:
+        self.port = port
+        self.state_file = Path(os.environ.get("TMPDIR", "/tmp")) / f"emu-state-{os.getpid()}-{port}.json"
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "plant_emulator", "--interface", "udp_multicast", "--port", str(port),
+             "--state-file", str(self.state_file), *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+        )
+        assert self.process.stdout is not None
+        banner = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = self.process.stdout.readline()
+            if not line:
+                raise AssertionError(f"plant-emulator exited early: {''.join(banner)}")
+            banner.append(line)
+            if "serving on" in line:
+                break
+        else:
+            raise AssertionError("plant-emulator did not come up within 60 s")
+        self.banner = "".join(banner)
+
+    def bus(self) -> can.BusABC:
+        return open_bus(BusConfig("udp_multicast", "239.74.163.2", options={"port": self.port}))
+
+    def stop(self, timeout: float = 20.0) -> str:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.process.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            raise AssertionError("plant-emulator did not stop on SIGINT") from None
+        return self.banner + out
+
+
+@pytest.fixture
+def emulator_process(udp_port: int) -> Iterator[EmulatorProcess]:
+    process = EmulatorProcess(udp_port)
+    yield process
+    process.stop()
