@@ -227,7 +227,9 @@ def load_campaign(name_or_path: str) -> CampaignConfig:
         if controller_names.count(spec.name) > 1:
             raise ConfigError(where, f"duplicate controller name {spec.name!r}")
         try:
-            controllers.check_spec(spec)
+            controllers.check_spec(spec, source, f"controllers[{i}].params")
+        except ConfigError:
+            raise
         except ValueError as error:
             raise ConfigError(where, str(error)) from None
     for i, preset in enumerate(campaign.presets):

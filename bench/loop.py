@@ -21,7 +21,7 @@ from bench.references import Reference
 from bench.rig import Rig
 from bench.safety import Flag, SafetyLayer, Trip
 from drivers.cia402 import Goal, State, describe_error
-from drivers.errors import StaleDataError
+from drivers.errors import ProtocolError, StaleDataError
 
 
 
@@ -41,7 +41,7 @@ class Outcome(str, enum.Enum):
 
 
 BASE_COLUMNS = (
-    "t_s", "phase", "ref_deg", "angle_deg", "error_deg", "cmd_speed_rpm", "cmd_torque_nm",
+    "t_s", "test_t_s", "phase", "ref_deg", "angle_deg", "error_deg", "cmd_speed_rpm", "cmd_torque_nm",
     "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar", "energy_j",
     "drive_state", "statusword", "safety_flags", "overrun",
 )
@@ -114,7 +114,7 @@ class ControlLoop:
         self.period_s: float = clock.period_s  # type: ignore[attr-defined]
         self.config = rig.station.safety
         self.result = RunResult(ticks_expected=int(round(duration_s / self.period_s)))
-        self._t_run0 = 0.0
+        self._t_run0 = 0.0  # bench time at which the test phase began
         self._tick = 0
         self._last_state: State | None = None
 
@@ -159,7 +159,7 @@ class ControlLoop:
             self._check_interrupt()
             ready = self.rig.sensors_ready(now)
             self._send_command(now, Command())
-            self._record(now, Phase.STARTUP, Setpoint(0.0), Command(), Flag.NONE, False)
+            self._record(now, Phase.STARTUP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
             if ready:
                 return
         raise _Tripped(Trip("startup_timeout", "not every node answered SYNC after NMT start", self._now(), self._tick))
@@ -210,7 +210,7 @@ class ControlLoop:
                     drive.goal = Goal.DISABLED
                     stopped_ticks += 1
                 self._send_command(now, Command())
-                self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False)
+                self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
                 if stopped_ticks >= 3:
                     break
             drive.goal = Goal.DISABLED
@@ -282,6 +282,18 @@ class ControlLoop:
             raise _Tripped(trip)
         return meas, flags
 
+    def _try_measure(self, now: float) -> Measurement | None:
+        """The newest values without any judgement (startup and stop rows), or None if incomplete."""
+        rig = self.rig
+        try:
+            status = rig.drive.status(now)
+            encoder, pressure, power = rig.encoder.read(now), rig.pressure.read(now), rig.power_meter.read(now)
+        except (StaleDataError, ProtocolError):
+            return None
+        self._note_state(status.state, now)
+        return Measurement(now, encoder.angle_deg, status.velocity_rpm, status.torque_nm, pressure.p1_bar,
+                           pressure.p2_bar, power.power_w)
+
     def _note_state(self, state: State, now: float) -> None:
         if state is not self._last_state:
             self.result.transitions.append((round(now, 6), state.name))
@@ -312,8 +324,9 @@ class ControlLoop:
         if meas is None:
             nan = float("nan")
             meas = Measurement(now, nan, nan, nan, nan, nan, nan)
+        test_t = round(now - self._t_run0, 9) if phase >= Phase.RUN else float("nan")
         row: list[float | int] = [
-            round(now - self._t_run0, 9), int(phase), ref.angle_deg, meas.angle_deg, ref.angle_deg - meas.angle_deg,
+            round(now, 9), test_t, int(phase), ref.angle_deg, meas.angle_deg, ref.angle_deg - meas.angle_deg,
             command.velocity_rpm, command.torque_nm, meas.motor_speed_rpm, meas.motor_torque_nm, meas.power_w,
             meas.p1_bar, meas.p2_bar, float(energy.values["Energy"]) if energy is not None else float("nan"),
             state_index, statusword, int(flags), int(overrun),

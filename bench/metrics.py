@@ -1,6 +1,6 @@
 """Closed-loop metrics computed from recorded signals (so they work on old runs and on the rig).
 
-Inputs are the columns of ``signals.csv`` restricted to the test phase: test time ``t_s``, the
+Inputs are the columns of ``signals.csv`` restricted to the test phase: test time ``test_t_s``, the
 (safety-clamped) reference ``ref_deg``, the measured ``angle_deg`` and the electrical ``power_w``.
 Thresholds are the assumed definitions of plant-model.md §7, named here once.
 """
@@ -57,7 +57,7 @@ def command_index(ref: np.ndarray) -> int | None:
 
 def compute(signals: Mapping[str, np.ndarray], kind: str) -> dict[str, float | None]:
     """All metrics of one run; ``kind`` is the reference type (step, sine, ...). None = not defined."""
-    t = np.asarray(signals["t_s"], dtype=float)
+    t = np.asarray(signals["test_t_s"], dtype=float)
     ref = np.asarray(signals["ref_deg"], dtype=float)
     angle = np.asarray(signals["angle_deg"], dtype=float)
     power = np.asarray(signals["power_w"], dtype=float)

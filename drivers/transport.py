@@ -46,6 +46,10 @@ def open_bus(config: BusConfig, **overrides: Any) -> can.BusABC:
         kwargs.pop("receive_own_messages", None)  # not supported; it receives its own frames anyway
     try:
         return can.Bus(interface=config.interface, channel=config.channel, ignore_config=True, **kwargs)
+    except NotImplementedError:
+        known = ", ".join(sorted(can.VALID_INTERFACES))
+        raise TransportError(f"cannot open CAN bus {config.describe()}: python-can has no interface "
+                             f"{config.interface!r} (known: {known})") from None
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as error:
         reason = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise TransportError(f"cannot open CAN bus {config.describe()}: {reason}") from error

@@ -95,7 +95,7 @@ def parse_yaml(text: str, source: str) -> Any:
         mark = error.problem_mark or error.context_mark
         line = f", line {mark.line + 1}" if mark is not None else ""
         problem = error.problem or "syntax error"
-        if "\t" in problem or "tab" in problem:
+        if "'\\t'" in problem or "\t" in problem or "tab" in problem:
             problem = f"{problem} (YAML does not allow tabs for indentation)"
         raise ConfigError(f"{source}{line}", problem) from None
     except yaml.YAMLError as error:

@@ -200,17 +200,19 @@ class Emulator:
         return count
 
     def on_sync(self) -> None:
+        """Answer a SYNC. In ``sync`` mode the plant first advances one period and the cyclic frames
+        that fell due go out before the OnSync ones, so a bench that has every OnSync frame of this
+        period also has everything else of it (one sender, frames in order)."""
         self.syncs += 1
         if self.clock == "sync":
             self.plant.advance(self.sync_period_s)
             self.drive.supervise(self.plant, self.plant.time)
+            self._send_due(self.plant.time)
         now = self.now()
         for spec in self._sync_frames:
             node = self._node_of(spec)
             if node.operational:
                 self._send(spec, node, now)
-        if self.clock == "sync":
-            self._send_due(now)
 
     def on_nmt(self, command: int, node_id: int) -> None:
         for node in self.nodes:

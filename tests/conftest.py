@@ -66,6 +66,11 @@ def rig(codec: Codec) -> Iterator[InProcessRig]:
     setup.close()
 
 
+def udp_bus(port: int) -> can.BusABC:
+    """A bus on the udp_multicast port a test's emulator serves."""
+    return open_bus(BusConfig("udp_multicast", "239.74.163.2", options={"port": port}))
+
+
 class EmulatorProcess:
     """``plant-emulator`` in a separate process on udp_multicast; stopped with SIGINT."""
 
@@ -92,7 +97,7 @@ class EmulatorProcess:
         self.banner = "".join(banner)
 
     def bus(self) -> can.BusABC:
-        return open_bus(BusConfig("udp_multicast", "239.74.163.2", options={"port": self.port}))
+        return udp_bus(self.port)
 
     def stop(self, timeout: float = 20.0) -> str:
         if self.process.poll() is None:

@@ -9,22 +9,22 @@ from typing import Any
 from bench.config import ControllerSpec
 from bench.controllers.base import Command, Controller, ControllerContext, Measurement, Setpoint
 from bench.controllers.pid import PidController, PidParams
-from drivers.yamlconfig import ConfigError, build
+from drivers.yamlconfig import build
 
 REGISTRY: dict[str, tuple[type, Any]] = {
     "pid": (PidParams, PidController),
 }
 
 
-def check_spec(spec: ControllerSpec) -> Any:
-    """Validate a controller entry; return its parameters. :raises ValueError: with the reason."""
+def check_spec(spec: ControllerSpec, source: str = "campaign", path: str = "params") -> Any:
+    """Validate a controller entry; return its parameters.
+
+    :raises ValueError: unknown type. :raises ConfigError: bad parameters (naming ``source`` and key).
+    """
     if spec.type not in REGISTRY:
         raise ValueError(f"unknown controller type {spec.type!r} (known: {', '.join(sorted(REGISTRY))})")
     schema, _ = REGISTRY[spec.type]
-    try:
-        return build(schema, spec.params, f"controller {spec.name}", "params")
-    except ConfigError as error:
-        raise ValueError(str(error).split(": ", 1)[1]) from None
+    return build(schema, spec.params, source, path)
 
 
 def make(spec: ControllerSpec, context: ControllerContext) -> Controller:

@@ -1,0 +1,80 @@
+"""A minimal bench side for driver-level tests: NMT, SYNC, one DRIVE_CMD per period, collection."""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import can
+
+from drivers.channel import NMT_START, Inbox, Outbox
+from drivers.cia402 import Goal
+from drivers.protocol import Codec
+from drivers.sensors import Encoder, PowerMeter, PressureSensor
+from drivers.servo_drive import ServoDrive
+
+ON_SYNC = ("DRIVE_STATUS", "ENCODER_ANGLE", "PRESSURE")
+
+
+class DriverSide:
+    """The drivers exactly as the bench uses them, with a lock-step or waiting collect step."""
+
+    def __init__(self, codec: Codec, bus: can.BusABC, pump: Callable[[], object] | None = None, period_s: float = 1e-3) -> None:
+        self.codec, self.bus, self.pump, self.period_s = codec, bus, pump, period_s
+        self.inbox = Inbox(codec, [s.name for s in codec.messages if "BENCH" in s.receivers])
+        self.outbox = Outbox(codec, bus, "BENCH")
+        age = 3 * period_s + 1e-9
+        self.drive = ServoDrive(self.inbox, self.outbox, age)
+        self.encoder = Encoder(self.inbox, age)
+        self.pressure = PressureSensor(self.inbox, age)
+        self.power = PowerMeter(self.inbox, max(3e-3, age))
+        self.ticks = 0
+        self._sync = 0
+
+    @property
+    def now(self) -> float:
+        return self.ticks * self.period_s
+
+    def start_nodes(self) -> None:
+        self.outbox.send("NMT", {"NmtCommand": NMT_START, "NmtNodeId": 0})
+
+    def tick(self, velocity_rpm: float = 0.0, torque_nm: float = 0.0, mode: int = 9, send_command: bool = True,
+             timeout_s: float = 2.0) -> None:
+        self.ticks += 1
+        self._sync = self._sync % 240 + 1
+        self.outbox.send("SYNC", {"SyncCounter": self._sync}, timestamp=self.now)
+        if self.pump is not None:
+            self.pump()
+            while (msg := self.bus.recv(0)) is not None:
+                self.inbox.feed(msg, self.now)
+        else:
+            self._wait_for_sync_frames(timeout_s)
+        if send_command:
+            self.drive.command(self.now, mode=mode, velocity_rpm=velocity_rpm, torque_nm=torque_nm)
+            if self.pump is not None:
+                self.pump()
+
+    def _wait_for_sync_frames(self, timeout_s: float) -> None:
+        own = self.codec.ids_sent_by("BENCH")
+        waiting = {self.codec.spec(n).frame_id for n in ON_SYNC}
+        deadline = time.monotonic() + timeout_s
+        while waiting and time.monotonic() < deadline:
+            msg = self.bus.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None or msg.arbitration_id in own:
+                continue
+            if self.inbox.feed(msg, self.now) is not None:
+                waiting.discard(msg.arbitration_id)
+        if waiting:
+            raise AssertionError(f"no {sorted(waiting)} within {timeout_s} s of SYNC {self._sync}")
+
+    def ticks_until(self, condition: Callable[[], bool], limit: int, **command: float) -> int:
+        for n in range(1, limit + 1):
+            self.tick(**command)
+            if condition():
+                return n
+        raise AssertionError(f"condition not met within {limit} periods")
+
+    def enable(self, mode: int = 9) -> int:
+        from drivers.cia402 import State
+
+        self.drive.goal = Goal.ENABLED
+        return self.ticks_until(lambda: self.drive.state(self.now) is State.OPERATION_ENABLED, 50, mode=mode)

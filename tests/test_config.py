@@ -1,0 +1,161 @@
+"""Bad configuration is refused before anything moves, naming the file, the key and the line."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bench.config import load_campaign, load_station
+from bench.config import CAMPAIGNS_DIR, STATIONS_DIR
+from drivers.yamlconfig import ConfigError
+from plant_emulator.params import load_preset, shipped_presets
+
+GOOD = """\
+name: t
+presets: [realistic]
+tests:
+  - name: step
+    reference: {type: step, amplitude_deg: 5.0, at_s: 0.2}
+    duration_s: 1.0
+controllers:
+  - name: pid
+    type: pid
+    params: {kp: 8.0}
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def error_of(loader, path: Path) -> str:  # type: ignore[no-untyped-def]
+    with pytest.raises(ConfigError) as info:
+        loader(str(path))
+    return str(info.value)
+
+
+def test_shipped_files_all_load() -> None:
+    for path in sorted(CAMPAIGNS_DIR.glob("*.yaml")):
+        assert load_campaign(path.stem).tests
+    for path in sorted(STATIONS_DIR.glob("*.yaml")):
+        load_station(path.stem)
+    for name in shipped_presets():
+        load_preset(name)
+    assert load_station(None).emulator == "in_process"
+
+
+def test_good_campaign(tmp_path: Path) -> None:
+    campaign = load_campaign(str(write(tmp_path, GOOD)))
+    assert campaign.tests[0].reference.amplitude_deg == 5.0
+    assert campaign.source.endswith("c.yaml")
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (GOOD.replace("name: t\n", "name: t\nname: u\n"), r"line 2: duplicate key 'name' \(first at line 1\)"),
+        (GOOD.replace("  - name: step", "\t- name: step"), r"line 4: .*tab"),
+        (GOOD.replace("duration_s: 1.0", "duration_s: [1"), r"line \d+"),
+        (GOOD.replace("duration_s: 1.0", "duration: 1.0"), r"line 6, key tests\[0\].duration: unknown key 'duration'"),
+        (GOOD.replace("duration_s: 1.0", "duration_s: fast"), r"line 6, key tests\[0\].duration_s: expected a number, got the string 'fast'"),
+        (GOOD.replace("duration_s: 1.0", "duration_s: -1.0"), r"key tests\[0\].duration_s: -1.0 is below the minimum"),
+        (GOOD.replace("amplitude_deg: 5.0", "amplitude_deg: 40.0"), r"key tests\[0\].reference: reaches 40.00° .* beyond the ±35° rudder limit"),
+        (GOOD.replace("type: step,", "type: stair,"), r"key tests\[0\].reference.type: 'stair' is not one of"),
+        (GOOD.replace("at_s: 0.2}", "at_s: 0.2, frequency_hz: 1.0}"), r"'frequency_hz' does not apply to a step"),
+        (GOOD.replace("type: pid", "type: lqr"), r"line 8, key controllers\[0\]: unknown controller type 'lqr'"),
+        (GOOD.replace("{kp: 8.0}", "{kp: 8.0, kq: 1}"), r"unknown key 'kq'"),
+        (GOOD.replace("{kp: 8.0}", "{kp: true}"), r"params.kp: expected a number, got a boolean"),
+        (GOOD.replace("[realistic]", "[nowhere]"), r"key presets\[0\]: .*no shipped preset"),
+        (GOOD + "limits:\n  - {metric: speed_of_light, max: 1}\n", r"line 12, key limits\[0\]: unknown metric"),
+        (GOOD + "limits:\n  - {metric: iae_deg_s}\n", r"needs min or max"),
+        (GOOD + "limits:\n  - {metric: iae_deg_s, max: 1, tests: [nope]}\n", r"names unknown test 'nope'"),
+        (GOOD.replace("controllers:", "repeats: 0\ncontrollers:"), r"repeats: 0 is below the minimum 1"),
+        ("- just\n- a list\n", r"expected a mapping for CampaignConfig, got a list"),
+        ("name: x\n", r"missing required key 'tests'"),
+    ],
+)
+def test_bad_campaigns_are_refused_with_file_key_and_line(tmp_path: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text)
+    message = error_of(load_campaign, path)
+    assert str(path) in message
+    assert pytest.importorskip("re").search(expected, message), message
+
+
+def test_missing_files(tmp_path: Path) -> None:
+    assert "file not found" in error_of(load_campaign, tmp_path / "none.yaml")
+    assert "no shipped campaign of that name" in error_of(load_campaign, Path("no-such-campaign"))
+    assert "no such station" in error_of(load_station, Path("no-such-station"))
+
+
+def test_table_reference_errors(tmp_path: Path) -> None:
+    text = GOOD.replace("{type: step, amplitude_deg: 5.0, at_s: 0.2}", "{type: table, file: ref.csv}")
+    path = write(tmp_path, text)
+    assert "ref.csv not found" in error_of(load_campaign, path)
+    (tmp_path / "ref.csv").write_text("time_s,angle_deg\n0,0\n0.5,2\n0.5,3\n")
+    assert "must increase strictly" in error_of(load_campaign, path)
+    (tmp_path / "ref.csv").write_text("time_s,angle_deg\n0,0\n0.5,20\n1.0,36\n")
+    assert "beyond the ±35° rudder limit" in error_of(load_campaign, path)
+    (tmp_path / "ref.csv").write_text("time_s,angle_deg\n0,0\n0.5,2\n1.0,-1\n")
+    campaign = load_campaign(str(path))
+    assert campaign.tests[0].reference.file == "ref.csv"
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("bus: {interface: socketcan, channel: vcan0}\nemulator: in_process\n", "in_process needs bus.interface: virtual"),
+        ("emulator: none\nclock: sync\nbus: {interface: socketcan}\n", "a real rig runs with clock: realtime"),
+        ("safety: {angle_trip_deg: 30.0}\n", "angle_trip_deg must be above"),
+        ("safety: {speed_limit_rpm: 5000.0}\n", "above the maximum 3000"),
+        ("period_s: 0.0\n", "below the minimum"),
+        ("nodes: {drive: 200}\n", "above the maximum 127"),
+        ("bus: {bitrate: fast}\n", "expected an integer"),
+    ],
+)
+def test_bad_stations(tmp_path: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text, "s.yaml")
+    message = error_of(load_station, path)
+    assert expected in message and str(path) in message
+
+
+def test_bad_preset(tmp_path: Path) -> None:
+    path = write(tmp_path, "plant: {beta_e: -1.0}\n", "p.yaml")
+    assert "plant.beta_e: -1.0 is below the minimum" in error_of(load_preset, path)
+    path = write(tmp_path, "plant: {tc: 5000.0}\n", "p.yaml")
+    assert "breakaway torque" in error_of(load_preset, path)
+
+
+yaml_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=12),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.sampled_from(
+        ["name", "tests", "controllers", "presets", "reference", "type", "duration_s", "params", "limits", "repeats",
+         "amplitude_deg", "metric", "max", "kp", "x"]), children, max_size=5),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(document=yaml_values)
+def test_random_documents_give_only_config_errors(tmp_path: Path, document: object) -> None:
+    path = tmp_path / "random.yaml"
+    path.write_text(yaml.safe_dump(document))
+    try:
+        load_campaign(str(path))
+    except ConfigError:
+        pass
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(alphabet=" \t\n:-[]{}#&*!|>'\"%@`,?abc01", max_size=80))
+def test_random_text_gives_only_config_errors(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "random.yaml"
+    path.write_text(text)
+    try:
+        load_station(str(path))
+    except ConfigError:
+        pass

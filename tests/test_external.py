@@ -1,0 +1,48 @@
+"""The drivers against the emulator in a separate process over udp_multicast (no kernel CAN)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from drivers.cia402 import Goal, State
+from drivers.protocol import Codec
+from tests.conftest import EmulatorProcess
+from tests.helpers import DriverSide
+
+
+def test_drivers_against_an_emulator_process(emulator_process: EmulatorProcess, codec: Codec) -> None:
+    assert "DRIVE_STATUS 0x181" in emulator_process.banner
+    bus = emulator_process.bus()
+    try:
+        side = DriverSide(codec, bus)
+        side.start_nodes()
+        side.tick()
+        assert side.encoder.read(side.now).ok
+        side.enable()
+        for _ in range(300):
+            side.tick(velocity_rpm=1200.0)
+        assert side.drive.status(side.now).velocity_rpm == pytest.approx(1200.0, abs=2.0)
+        assert side.encoder.read(side.now).angle_deg > 0.5
+        assert side.pressure.read(side.now).p1_bar > side.pressure.read(side.now).p2_bar
+        side.drive.goal = Goal.DISABLED
+        side.ticks_until(lambda: side.drive.state(side.now) is State.SWITCH_ON_DISABLED, 20)
+        assert side.inbox.stats.rejected == 0
+    finally:
+        bus.shutdown()
+    output = emulator_process.stop()
+    assert "plant emulator stopped: drive SWITCH_ON_DISABLED" in output
+    state = json.loads(emulator_process.state_file.read_text())
+    assert state["drive_state"] == "SWITCH_ON_DISABLED"
+    assert state["syncs"] == side.ticks
+    assert state["rx"]["crc_errors"] == 0
+
+
+def test_emulator_process_reports_bad_options(udp_port: int) -> None:
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "plant_emulator", "--preset", "no-such-preset", "--port", str(udp_port)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "no such preset" in result.stderr and "Traceback" not in result.stderr
