@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import datetime as dt
 import signal
 import sys
@@ -18,6 +17,7 @@ import can
 from bench.config import load_campaign, load_station
 from bench.errors import BenchError
 from bench.loop import StopRequest
+from bench.recorder import SignalRecorder
 from bench.runner import run_campaign
 from drivers.channel import Inbox
 from drivers.errors import DeviceError
@@ -228,22 +228,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     rows = 0
     t0: float | None = None
     pending: list[float] | None = None
-    with out.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(REPLAY_COLUMNS)
+    recorder = SignalRecorder(out, REPLAY_COLUMNS)
+    try:
         for msg in can.LogReader(str(args.log)):
             if msg.is_error_frame:
                 continue
             t0 = msg.timestamp if t0 is None else t0
             if msg.arbitration_id == sync_id and pending is not None:
-                writer.writerow(_replay_row(inbox, pending))
+                recorder.append(_replay_row(inbox, pending))
                 rows += 1
             decoded = inbox.feed(msg, msg.timestamp)
             if decoded is not None and decoded.spec.name == "SYNC":
                 pending = [msg.timestamp - t0, float(decoded.values["SyncCounter"])]
         if pending is not None:
-            writer.writerow(_replay_row(inbox, pending))
+            recorder.append(_replay_row(inbox, pending))
             rows += 1
+    finally:
+        recorder.close()
     print(f"replayed {args.log}: {rows} periods, rx {inbox.stats.as_dict()} -> {out}")
     return EXIT_OK
 

@@ -140,7 +140,7 @@ class ReferenceSpec:
 
 
 @dataclass(frozen=True)
-class TestSpec:
+class CampaignTest:
     name: str
     reference: ReferenceSpec
     duration_s: float = ranged(1.0, 0.01, 7200.0)
@@ -184,7 +184,7 @@ class LimitSpec:
 @dataclass(frozen=True)
 class CampaignConfig:
     name: str
-    tests: tuple[TestSpec, ...]
+    tests: tuple[CampaignTest, ...]
     controllers: tuple[ControllerSpec, ...]
     description: str = ""
     presets: tuple[str, ...] = ("realistic",)

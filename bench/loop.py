@@ -8,6 +8,7 @@ runs, and the drive's own watchdog covers the case where the bus itself is gone.
 """
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import time
@@ -59,6 +60,7 @@ class RunResult:
     wall_time_s: float = 0.0
     overruns: int = 0
     drive_final_state: str = "unknown"
+    drive_error_code: int | None = None
     stop_reason: str = ""
     transitions: list[tuple[float, str]] = field(default_factory=list)
 
@@ -132,7 +134,10 @@ class ControlLoop:
             self.result.outcome = Outcome.INTERRUPTED
         except _Tripped as tripped:
             self.result.outcome = Outcome.TRIP
-            self.result.trip = tripped.trip
+            trip = tripped.trip
+            if self._t_run0 > 0:
+                trip = dataclasses.replace(trip, test_time_s=round(trip.time_s - self._t_run0, 9))
+            self.result.trip = trip
         except Exception as error:  # noqa: BLE001 - becomes the run's ERROR outcome, with its traceback
             self.result.outcome = Outcome.ERROR
             self.result.error = "".join(traceback.format_exception(error)).strip()
@@ -145,6 +150,12 @@ class ControlLoop:
 
     def _finish(self, wall0: float) -> None:
         self._safe_stop()
+        status2 = self.rig.inbox.latest("DRIVE_STATUS2")
+        self.result.drive_error_code = int(status2.values["ErrorCode"]) if status2 is not None else None
+        trip = self.result.trip
+        if trip is not None and trip.reason == "drive_fault" and self.result.drive_error_code:
+            # the code travels in DRIVE_STATUS2 (10 ms), often after the statusword showed the fault
+            self.result.trip = dataclasses.replace(trip, detail=f"{trip.detail.split(', error')[0]}, error {describe_error(self.result.drive_error_code)}")
         self.result.wall_time_s = time.perf_counter() - wall0
         self.result.overruns = self.clock.overruns  # type: ignore[attr-defined]
 
@@ -216,6 +227,7 @@ class ControlLoop:
             drive.goal = Goal.DISABLED
             now, _ = self._begin_period(check=False)
             self._send_command(now, Command())
+            self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
             state = drive.state(now)
             self.result.drive_final_state = state.name if state is not None else "unknown (no drive status; its watchdog brakes it)"
         except Exception as error:  # noqa: BLE001 - the stop path must finish; reported, not raised
@@ -251,7 +263,7 @@ class ControlLoop:
             pressure = rig.pressure.read(now)
             power = rig.power_meter.read(now)
         except StaleDataError as error:
-            raise _Tripped(Trip(_stale_reason(str(error)), str(error), now - self._t_run0, self._tick)) from None
+            raise _Tripped(Trip(_stale_reason(str(error)), str(error), now, self._tick)) from None
         self._note_state(status.state, now)
         if max(encoder.age_s, pressure.age_s, status.age_s) > 0.5 * self.period_s:
             flags |= Flag.SENSOR_HELD

@@ -23,7 +23,7 @@ from typing import Any
 
 from bench import controllers, metrics, references
 from bench.clock import RealtimeClock, SimClock
-from bench.config import CampaignConfig, ControllerSpec, StationConfig, TestSpec, resolve_preset
+from bench.config import CampaignConfig, ControllerSpec, StationConfig, CampaignTest, resolve_preset
 from bench.controllers.base import ControllerContext
 from bench.loop import BASE_COLUMNS, ControlLoop, Outcome, Phase, RunResult, StopRequest
 from bench.recorder import SignalRecorder, TraceConverter, TraceRecorder, read_signals
@@ -126,7 +126,7 @@ def run_one(
     station: StationConfig,
     connection: Connection,
     preset: Preset,
-    test: TestSpec,
+    test: CampaignTest,
     spec: ControllerSpec,
     repeat: int,
     run_dir: Path,
@@ -261,7 +261,7 @@ def _mean(values: list[float]) -> float | None:
 
 # ---- metadata ---------------------------------------------------------------------------------------
 def _meta(campaign: CampaignConfig, station: StationConfig, connection: Connection, preset: Preset,
-          test: TestSpec, spec: ControllerSpec, repeat: int) -> dict[str, Any]:
+          test: CampaignTest, spec: ControllerSpec, repeat: int) -> dict[str, Any]:
     return {
         "campaign": campaign.name,
         "campaign_file": campaign.source,
@@ -288,6 +288,7 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "error": result.error,
         "stop_reason": result.stop_reason,
         "drive_final_state": result.drive_final_state,
+        "drive_error_code": result.drive_error_code,
         "drive_transitions": result.transitions,
         "ticks_expected": result.ticks_expected,
         "ticks_run": result.ticks_run,

@@ -32,11 +32,13 @@ class Flag(enum.IntFlag):
 class Trip:
     reason: str  # machine-readable: angle_envelope, stale_encoder, drive_fault, heartbeat_drive, ...
     detail: str
-    time_s: float
+    time_s: float  # bench time (since the first SYNC)
     tick: int
+    test_time_s: float | None = None  # time since the test phase began, when it had
 
     def as_dict(self) -> dict[str, object]:
-        return {"reason": self.reason, "detail": self.detail, "time_s": self.time_s, "tick": self.tick}
+        return {"reason": self.reason, "detail": self.detail, "time_s": self.time_s, "tick": self.tick,
+                "test_time_s": self.test_time_s}
 
 
 class SafetyLayer:

@@ -326,7 +326,13 @@ def _compile_decoder(spec: MessageSpec) -> Any:
         if sig.signed:
             lines.append(f"    if r{i} >> {sig.length - 1}:")
             lines.append(f"        r{i} -= {1 << sig.length}")
-        items.append(f"{sig.name!r}: r{i}" if sig.integer else f"{sig.name!r}: r{i} * {sig.scale!r} + {sig.offset!r}")
+        inverse = 1.0 / sig.scale
+        if sig.integer:
+            items.append(f"{sig.name!r}: r{i}")
+        elif abs(inverse - round(inverse)) < 1e-9:  # decimal scales: raw / 1000 gives 0.143, raw * 0.001 gives 0.14300000000000002
+            items.append(f"{sig.name!r}: r{i} / {float(round(inverse))!r} + {sig.offset!r}")
+        else:
+            items.append(f"{sig.name!r}: r{i} * {sig.scale!r} + {sig.offset!r}")
     lines.append(f"    return {{{', '.join(items)}}}")
     namespace: dict[str, Any] = {}
     exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the parsed DBC only

@@ -93,7 +93,7 @@ def test_round_trip_every_message_at_its_limits_agrees_with_cantools(case) -> No
     decoded = codec.decode(msg)
     reference = codec.database.decode_message(spec.frame_id, msg.data, decode_choices=False)
     for sig in spec.signals:
-        assert decoded.values[sig.name] == pytest.approx(reference[sig.name], abs=1e-9)
+        assert decoded.values[sig.name] == pytest.approx(reference[sig.name], rel=1e-12, abs=1e-9)
         if sig.name in values:
             assert decoded.values[sig.name] == pytest.approx(values[sig.name], abs=sig.scale / 2 + 1e-9)
     if spec.protected:

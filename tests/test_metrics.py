@@ -1,0 +1,106 @@
+"""Every metric on synthetic signals whose answer is known."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench import metrics
+
+DT = 1e-3
+
+
+def step_signals(dead: float = 0.05, tau: float = 0.1, amplitude: float = 5.0, overshoot: float = 0.0, t_end: float = 2.0,
+                 at: float = 0.2) -> dict[str, np.ndarray]:
+    t = np.arange(1, int(round(t_end / DT)) + 1) * DT
+    ref = np.where(t >= at - 1e-12, amplitude, 0.0)
+    tau_t = np.clip(t - at - dead, 0, None)
+    angle = amplitude * (1 - np.exp(-tau_t / tau))
+    if overshoot:
+        angle = angle + amplitude * overshoot * np.sin(np.pi * np.clip(tau_t / (6 * tau), 0, 1)) ** 2 * (tau_t < 6 * tau)
+    power = np.where((t >= at) & (t < at + 0.1), 2000.0, 10.0)
+    return {"test_t_s": t, "ref_deg": ref, "angle_deg": angle, "power_w": power}
+
+
+def test_dead_zone_rise_settling_overshoot_of_a_known_step() -> None:
+    values = metrics.compute(step_signals(dead=0.05, tau=0.1), "step")
+    # movement beyond 0.05° of a 5° first-order step: t = dead + tau·ln(1/(1 − 0.01))
+    assert values["dead_zone_s"] == pytest.approx(0.05 + 0.1 * np.log(1 / 0.99), abs=1.5 * DT)
+    assert values["rise_time_s"] == pytest.approx(0.1 * np.log(9), abs=1.5 * DT)  # 10 % → 90 %
+    assert values["settling_time_s"] == pytest.approx(0.05 + 0.1 * np.log(50), abs=1.5 * DT)  # 2 % band
+    assert values["overshoot_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert values["max_error_deg"] == pytest.approx(5.0)
+    assert values["flat_top_s"] is None
+
+
+def test_overshoot_is_measured() -> None:
+    values = metrics.compute(step_signals(overshoot=0.2, tau=0.05), "step")
+    assert 15.0 < values["overshoot_pct"] < 22.0  # type: ignore[operator]
+
+
+def test_error_integrals() -> None:
+    t = np.arange(1, 1001) * DT
+    signals = {"test_t_s": t, "ref_deg": np.full_like(t, 1.0), "angle_deg": np.full_like(t, 0.5), "power_w": np.zeros_like(t)}
+    signals["ref_deg"][0] = 0.0  # command at the first sample
+    values = metrics.compute(signals, "hold")
+    assert values["iae_deg_s"] == pytest.approx(0.5 * 0.999, rel=1e-9)
+    assert values["rms_error_deg"] == pytest.approx(0.5)
+    assert values["max_error_deg"] == pytest.approx(0.5)
+
+
+def test_power_and_energy() -> None:
+    values = metrics.compute(step_signals(), "step")
+    assert values["peak_power_w"] == 2000.0
+    # 0.1 s at 2 kW plus 1.9 s at 10 W (trapezoid edges add half a sample of difference each side)
+    assert values["energy_j"] == pytest.approx(200.0 + 10.0 * 1.9, abs=2.0)
+    assert values["mean_power_w"] == pytest.approx(np.mean(step_signals()["power_w"]))
+
+
+def test_stick_slip_time_and_events() -> None:
+    t = np.arange(1, 3001) * DT
+    ref = t * 2.0  # ramp, 2 °/s
+    angle = np.zeros_like(t)
+    # rudder sticks for 0.2 s, slips to catch up, three times
+    position = 0.0
+    for i, ti in enumerate(t):
+        phase = ti % 1.0
+        if phase < 0.2:
+            pass  # stuck
+        else:
+            position += 2.0 * DT * (1.0 / 0.8)
+        angle[i] = position
+    values = metrics.compute({"test_t_s": t, "ref_deg": ref, "angle_deg": angle, "power_w": np.zeros_like(t)}, "ramp")
+    assert values["stick_events"] == 3
+    # stuck time with large error: each 0.2 s sticking minus the windowed speed's edges and the first ~25 ms
+    assert 0.45 < values["stick_slip_s"] < 0.62  # type: ignore[operator]
+
+
+def test_flat_top_of_a_sine_with_dwell() -> None:
+    t = np.arange(1, 10001) * DT
+    ref = 5.0 * np.sin(2 * np.pi * 0.2 * t)
+    angle = ref.copy()
+    # the rudder dwells 0.15 s at each reversal (peaks at 1.25, 3.75, 6.25, 8.75 s)
+    for peak in (1.25, 3.75, 6.25, 8.75):
+        window = (t >= peak) & (t < peak + 0.15)
+        angle[window] = 5.0 * np.sin(2 * np.pi * 0.2 * peak)
+        after = t >= peak + 0.15
+        angle[after & (t < peak + 0.3)] = ref[after & (t < peak + 0.3)]
+    values = metrics.compute({"test_t_s": t, "ref_deg": ref, "angle_deg": angle, "power_w": np.zeros_like(t)}, "sine")
+    # the dwell plus the stretch around the reversal where a true sine is itself slower than 0.1 °/s
+    natural = 2 * 0.1 / (5.0 * (2 * np.pi * 0.2) ** 2)
+    assert values["flat_top_s"] == pytest.approx(0.15 + natural / 2, abs=0.03)
+    smooth = metrics.compute({"test_t_s": t, "ref_deg": ref, "angle_deg": ref, "power_w": np.zeros_like(t)}, "sine")
+    assert smooth["flat_top_s"] < values["flat_top_s"] - 0.1  # type: ignore[operator]
+
+
+def test_a_rudder_that_never_moves() -> None:
+    signals = step_signals()
+    signals["angle_deg"] = np.zeros_like(signals["angle_deg"])
+    values = metrics.compute(signals, "step")
+    assert values["dead_zone_s"] is None and values["settling_time_s"] is None and values["rise_time_s"] is None
+    assert values["stick_slip_s"] == pytest.approx(1.8, abs=0.01)
+
+
+def test_improvement() -> None:
+    assert metrics.improvement_pct(0.06, 0.007) == pytest.approx(88.333, rel=1e-4)
+    assert metrics.improvement_pct(None, 1.0) is None
+    assert metrics.improvement_pct(0.0, 1.0) is None

@@ -1,0 +1,54 @@
+"""The raw trace formats and the crash-tolerant signals reader."""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import can
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bench.recorder import SignalRecorder, TraceRecorder, candump_line, convert_log, read_signals
+
+frames = st.builds(
+    lambda ident, ext, data, rx, ts: can.Message(arbitration_id=ident if ext else ident & 0x7FF, is_extended_id=ext,
+                                                 data=data, is_rx=rx, timestamp=ts),
+    st.integers(0, 0x1FFFFFFF), st.booleans(), st.binary(max_size=8), st.booleans(),
+    st.floats(0, 1e6, allow_nan=False).map(lambda x: round(x, 6)),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(frames)
+def test_candump_lines_are_what_python_can_writes(msg: can.Message) -> None:
+    buffer = io.StringIO()
+    writer = can.CanutilsLogWriter(buffer, channel="vcan0")
+    writer.on_message_received(msg)
+    assert candump_line(msg, "vcan0") == buffer.getvalue()
+
+
+def test_trace_round_trips_through_python_can_readers(tmp_path: Path) -> None:
+    trace = TraceRecorder(tmp_path, "asc", "vcan0", block_frames=7)
+    sent = [can.Message(arbitration_id=0x100 + i, data=bytes([i] * (i % 9)), timestamp=i * 1e-3, is_extended_id=False,
+                        is_rx=bool(i % 2)) for i in range(50)]
+    for msg in sent:
+        trace(msg)
+    assert trace.frames == 49  # 7 blocks of 7 flushed, one pending
+    trace.close()
+    assert convert_log(trace.log_path, tmp_path / "can.asc") == 50
+    for path in (tmp_path / "can.log", tmp_path / "can.asc"):
+        back = list(can.LogReader(str(path)))
+        assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(m.arbitration_id, bytes(m.data)) for m in sent]
+    assert convert_log(trace.log_path, tmp_path / "can.blf") == 50
+    assert len(list(can.LogReader(str(tmp_path / "can.blf")))) == 50
+
+
+def test_signals_survive_a_partial_last_line(tmp_path: Path) -> None:
+    recorder = SignalRecorder(tmp_path / "s.csv", ("t_s", "x"), block_rows=2)
+    for i in range(5):
+        recorder.append((i * 0.001, float(i)))
+    assert recorder.rows_written == 4  # the fifth is in memory
+    with (tmp_path / "s.csv").open("a") as handle:
+        handle.write("0.005,4.0")  # a kill in the middle of a write
+    data = read_signals(tmp_path / "s.csv")
+    assert list(data["x"]) == [0.0, 1.0, 2.0, 3.0]

@@ -1,0 +1,171 @@
+"""Each safety trip fires when its condition is injected, and the drive ends disabled."""
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bench import controllers
+from bench.config import CampaignConfig, ControllerSpec, ReferenceSpec, SafetyConfig, StationConfig, CampaignTest, load_station
+from bench.controllers.base import Command, Setpoint
+from bench.controllers.pid import PidController, PidParams
+from bench.loop import StopRequest
+from bench.runner import RunRecord, run_one
+from bench.safety import Flag, SafetyLayer
+from bench.station import connect, make_codec
+from drivers.cia402 import MODE_CSV, MODE_CST
+from plant_emulator import model as m
+from plant_emulator.emulator import Emulator
+from plant_emulator.params import load_preset
+
+SINE = CampaignTest("sine", ReferenceSpec(type="sine", amplitude_deg=3.0, frequency_hz=0.5), duration_s=2.0)
+PID = ControllerSpec("pid", "pid", {})
+INJECT_AT_S = 0.3
+
+
+def run_with_fault(tmp_path: Path, inject: Callable[[Emulator], None], station: StationConfig | None = None,
+                   spec: ControllerSpec = PID) -> tuple[RunRecord, Emulator, dict[str, Any]]:
+    station = station or load_station(None)
+    preset = load_preset("realistic")
+    connection = connect(station, make_codec(station), preset)
+    campaign = CampaignConfig(name="faults", tests=(SINE,), controllers=(spec,))
+    assert connection.emulator is not None
+    emulator = connection.emulator
+    done = {"injected": False}
+
+    def live(**tick: Any) -> None:
+        if not done["injected"] and tick["t"] >= INJECT_AT_S:
+            inject(emulator)
+            done["injected"] = True
+
+    try:
+        record = run_one(campaign, station, connection, preset, SINE, spec, 1, tmp_path / "run", tmp_path, StopRequest(), live)
+    finally:
+        connection.close()
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    return record, emulator, meta
+
+
+def drop(emulator: Emulator, name: str) -> None:
+    frame_id = emulator.codec.spec(name).frame_id
+    send = emulator.transmit
+    emulator.transmit = lambda msg: None if msg.arbitration_id == frame_id else send(msg)
+
+
+def assert_tripped(record: RunRecord, emulator: Emulator, meta: dict[str, Any], reason: str, within_periods: int) -> None:
+    assert record.outcome == "trip", record
+    assert record.trip is not None and record.trip["reason"] == reason, record.trip
+    assert meta["trip"] == record.trip
+    assert not emulator.drive.state.power_enabled, f"drive left in {emulator.drive.state}"
+    assert meta["drive_final_state"] == emulator.drive.state.name
+    assert record.trip["test_time_s"] - INJECT_AT_S <= within_periods * 1e-3 + 1e-9
+
+
+def test_angle_beyond_the_envelope_trips(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: e.plant.x.__setitem__(m.X_TH, math.radians(36.5)))
+    assert_tripped(record, emulator, meta, "angle_envelope", 2)
+
+
+def test_stale_encoder_trips_after_three_periods(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: drop(e, "ENCODER_ANGLE"))
+    assert_tripped(record, emulator, meta, "stale_encoder", 5)
+    assert emulator.drive.state.name == "SWITCH_ON_DISABLED", "quick stop, then disabled"
+
+
+def test_one_lost_encoder_frame_is_ridden_through(tmp_path: Path) -> None:
+    def drop_one(emulator: Emulator) -> None:
+        frame_id = emulator.codec.spec("ENCODER_ANGLE").frame_id
+        send, state = emulator.transmit, {"dropped": 0}
+
+        def transmit(msg: Any) -> None:
+            if msg.arbitration_id == frame_id and state["dropped"] < 1:
+                state["dropped"] += 1
+                return
+            send(msg)
+        emulator.transmit = transmit
+
+    record, _, meta = run_with_fault(tmp_path, drop_one)
+    assert record.outcome == "pass"
+    assert meta["rx"]["lost_frames"] == 1
+    assert meta["safety_interventions"]["sensor_held"] >= 1
+
+
+def test_encoder_error_status_trips(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: setattr(e.encoder, "status", 1))
+    assert_tripped(record, emulator, meta, "encoder_error", 2)
+
+
+def test_pressure_error_status_trips(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: setattr(e.pressure, "status", 1))
+    assert_tripped(record, emulator, meta, "pressure_error", 2)
+
+
+def test_drive_fault_trips_with_its_code(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: e.drive.fault(0x2310, e.now()))
+    assert_tripped(record, emulator, meta, "drive_fault", 2)
+    assert "0x2310 overcurrent" in record.trip["detail"]  # type: ignore[index]
+
+
+def test_missed_heartbeat_trips(tmp_path: Path) -> None:
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: drop(e, "HEARTBEAT_3"))
+    assert_tripped(record, emulator, meta, "heartbeat_pmeter", 460)
+
+
+def test_power_meter_silent_trips(tmp_path: Path) -> None:
+    def silence(emulator: Emulator) -> None:
+        drop(emulator, "PMETER_POWER")
+    record, emulator, meta = run_with_fault(tmp_path, silence)
+    assert_tripped(record, emulator, meta, "stale_power_meter", 5)
+
+
+class SlowPid(PidController):
+    """A controller that takes 3 ms per 1 ms period: every period overruns."""
+
+    def update(self, dt: float, ref: Setpoint, meas: Any) -> Command:
+        time.sleep(0.003)
+        return super().update(dt, ref, meas)
+
+
+def test_too_many_overruns_trip_in_real_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(controllers.REGISTRY, "slow_pid", (PidParams, SlowPid))
+    station = replace(load_station(None), clock="realtime", safety=SafetyConfig(max_overruns=5))
+    record, emulator, meta = run_with_fault(tmp_path, lambda e: None, station, ControllerSpec("slow", "slow_pid", {}))
+    assert record.outcome == "trip" and record.trip["reason"] == "overruns"  # type: ignore[index]
+    assert meta["overruns"] >= 6
+    assert not emulator.drive.state.power_enabled
+
+
+# ---- the layer itself ------------------------------------------------------------------------------
+def test_command_limits_slew_and_envelope() -> None:
+    layer = SafetyLayer(SafetyConfig(speed_limit_rpm=2000.0, speed_slew_rpm_per_s=1e6, torque_limit_nm=20.0), 1e-3)
+    command, flags = layer.limit_command(Command(velocity_rpm=5000.0), MODE_CSV, 0.0, 1e-3)
+    assert command.velocity_rpm == 1000.0 and Flag.SPEED_CLAMPED in flags and Flag.SLEW_LIMITED in flags
+    command, flags = layer.limit_command(Command(velocity_rpm=5000.0), MODE_CSV, 0.0, 1e-3)
+    assert command.velocity_rpm == 2000.0
+    command, flags = layer.limit_command(Command(velocity_rpm=1500.0), MODE_CSV, 35.2, 1e-3)
+    assert command.velocity_rpm == 0.0 and Flag.ENVELOPE_HOLD in flags, "no outward command beyond the limit"
+    command, flags = layer.limit_command(Command(velocity_rpm=-500.0), MODE_CSV, 35.2, 1e-3)
+    assert command.velocity_rpm == -500.0 and not flags & Flag.ENVELOPE_HOLD, "inward is allowed"
+    command, flags = layer.limit_command(Command(torque_nm=-80.0), MODE_CST, 0.0, 1e-3)
+    assert command.torque_nm == -20.0 and Flag.TORQUE_CLAMPED in flags
+    command, flags = layer.limit_command(Command(velocity_rpm=float("nan")), MODE_CSV, 0.0, 1e-3)
+    assert command.velocity_rpm == 0.0
+    reference, flags = layer.limit_reference(Setpoint(40.0, 3.0, 1.0))
+    assert reference == Setpoint(35.0, 0.0, 0.0) and flags == Flag.REFERENCE_CLAMPED
+
+
+def test_controller_output_beyond_the_limits_is_clamped_and_counted(tmp_path: Path) -> None:
+    spec = ControllerSpec("hot", "pid", {"kp": 500.0, "speed_limit_rpm": 10000.0})  # its own limit above the station's
+    record, _, meta = run_with_fault(tmp_path, lambda e: None, spec=spec)
+    assert meta["safety_interventions"]["speed_clamped"] > 0
+    from bench.recorder import read_signals
+
+    signals = read_signals(tmp_path / "run" / "signals.csv")
+    assert abs(signals["cmd_speed_rpm"]).max() <= 3000.0
+    assert record.metrics["peak_power_w"] is not None
