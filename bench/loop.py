@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import gc
 import math
 import time
 import traceback
@@ -123,6 +124,9 @@ class ControlLoop:
     # ---- the public entry --------------------------------------------------------------------
     def run(self) -> RunResult:
         wall0 = time.perf_counter()
+        if self.clock.realtime:  # type: ignore[attr-defined]
+            gc.collect()
+            gc.freeze()  # long-lived objects out of the collector's way: no multi-ms gen-2 pauses mid-run
         self.clock.start()  # type: ignore[attr-defined]
         self.controller.reset()
         self.safety.reset()
@@ -161,19 +165,21 @@ class ControlLoop:
 
     # ---- phases ------------------------------------------------------------------------------
     def _startup(self) -> None:
-        """NMT start, then SYNC until every sensor has answered."""
+        """NMT start, then SYNC until every node reports operational and every sensor has answered."""
         self.rig.drive.goal = Goal.DISABLED
         self.rig.start_nodes(0.0)
         limit = int(math.ceil(self.config.startup_timeout_s / self.period_s))
         for _ in range(limit):
             now, _ = self._begin_period()
             self._check_interrupt()
-            ready = self.rig.sensors_ready(now)
+            ready = self.rig.ready(now)
             self._send_command(now, Command())
             self._record(now, Phase.STARTUP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
             if ready:
                 return
-        raise _Tripped(Trip("startup_timeout", "not every node answered SYNC after NMT start", self._now(), self._tick))
+        problem = self.rig.heartbeat_problem(self._now(), self.config.heartbeat_timeout_s)
+        detail = f"{problem[0]}: {problem[1]}" if problem else "a sensor did not answer SYNC"
+        raise _Tripped(Trip("startup_timeout", f"not ready {self.config.startup_timeout_s} s after NMT start ({detail})", self._now(), self._tick))
 
     def _enable(self) -> None:
         self.rig.drive.goal = Goal.ENABLED

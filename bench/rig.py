@@ -73,6 +73,7 @@ class Rig:
         )
         self._heartbeats = {node: heartbeat_name(codec, node) for node in DEVICE_NODES}
         self._sync_counter = 0
+        self._started_at = -1.0  # bench time of the last NMT start
         self._emu_sequence = 0
         self.sync_response_timeouts = 0
 
@@ -127,21 +128,31 @@ class Rig:
     # ---- NMT and heartbeats ------------------------------------------------------------------------
     def start_nodes(self, now: float) -> None:
         self.send("NMT", {"NmtCommand": NMT_START, "NmtNodeId": 0}, now)
+        self._started_at = now
 
     def heartbeat_problem(self, now: float, timeout_s: float) -> tuple[str, str] | None:
-        """(node, detail) of the first node whose heartbeat is missing, old, or not operational."""
+        """(node, detail) of the first node whose heartbeat is missing, old, or not operational.
+
+        Only heartbeats sent after our NMT start are judged on their state (an older one truly
+        says pre-operational).
+        """
         for node, name in self._heartbeats.items():
             sample = self.inbox.latest(name)
             if sample is None:
-                continue  # not seen yet: startup checks answers, not heartbeats
+                return node, "no heartbeat received"
             age = now - sample.rx_time
             if age > timeout_s:
                 return node, f"no heartbeat for {age * 1e3:.0f} ms"
-            if int(sample.values["NmtState"]) != NMT_STATE_OPERATIONAL:
+            if sample.rx_time > self._started_at and int(sample.values["NmtState"]) != NMT_STATE_OPERATIONAL:
                 return node, f"NMT state {int(sample.values['NmtState'])}"
         return None
 
-    def sensors_ready(self, now: float) -> bool:
+    def ready(self, now: float) -> bool:
+        """Every node heard operational since the NMT start, and every sensor fresh."""
+        for name in self._heartbeats.values():
+            sample = self.inbox.latest(name)
+            if sample is None or sample.rx_time <= self._started_at or int(sample.values["NmtState"]) != NMT_STATE_OPERATIONAL:
+                return False
         try:
             self.encoder.read(now)
             self.pressure.read(now)

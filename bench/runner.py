@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import functools
 import hashlib
 import json
 import math
@@ -271,7 +272,7 @@ def _meta(campaign: CampaignConfig, station: StationConfig, connection: Connecti
         "station": dataclasses.asdict(station),
         "repeat": repeat,
         "dbc": {"path": str(connection.codec.path), "sha256": _sha256(connection.codec.path)},
-        "versions": _versions(),
+        "versions": dict(_versions()),
         "git_revision": _git_revision(),
         "host": platform.node(),
         "start_time": _now_iso(),
@@ -297,7 +298,9 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "sim_time_s": result.sim_time_s,
         "wall_time_s": result.wall_time_s,
         "overruns": result.overruns,
+        "lateness_p50_s": _percentile(lateness, 50),
         "lateness_p99_s": _percentile(lateness, 99),
+        "lateness_max_s": max(lateness) if lateness else None,
         "rx": rig.inbox.stats.as_dict(),
         "sync_response_timeouts": rig.sync_response_timeouts,
         "safety_interventions": loop.safety.counts,
@@ -315,6 +318,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
     versions = {"python": sys.version.split()[0]}
     for package in ("rudder-bench", "python-can", "cantools", "numpy", "numba", "PyYAML"):
@@ -325,6 +329,7 @@ def _versions() -> dict[str, str]:
     return versions
 
 
+@functools.cache
 def _git_revision() -> str | None:
     root = Path(__file__).resolve().parent.parent
     try:

@@ -26,6 +26,8 @@ def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
     parser.add_argument("--clock", choices=("sync", "realtime"), default="sync",
                         help="sync: each SYNC advances one period (repeatable); realtime: follow the wall clock")
     parser.add_argument("--sync-period", type=float, default=1e-3, help="plant time per SYNC in sync mode, s (the bench's period)")
+    parser.add_argument("--poll", action="store_true",
+                        help="realtime: busy-poll the bus for the lowest answer latency (uses a whole core)")
     parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID", help="CANopen node ID, e.g. DRIVE=5")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     parser.add_argument("--state-file", type=Path, default=None, help="write the final drive state as JSON here on exit")
@@ -71,7 +73,7 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
     print(emulator.describe(), flush=True)
     print(f"  serving on {config.describe()} — Ctrl-C to stop", flush=True)
     try:
-        emulator.serve(lambda: stopping["flag"] or (stop_at is not None and time.monotonic() >= stop_at))
+        emulator.serve(lambda: stopping["flag"] or (stop_at is not None and time.monotonic() >= stop_at), poll=args.poll)
     finally:
         state = {"drive_state": emulator.drive.state.name, "error_code": emulator.drive.error_code,
                  "plant_time_s": emulator.plant.time, "syncs": emulator.syncs, "rx": emulator.inbox.stats.as_dict(),

@@ -269,8 +269,12 @@ class Emulator:
         return self._own_ids
 
     # ---- serving ---------------------------------------------------------------------------------
-    def serve(self, stop: Callable[[], bool]) -> None:
-        """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, 1 ms ticks in ``realtime``."""
+    def serve(self, stop: Callable[[], bool], poll: bool = False) -> None:
+        """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, 1 ms ticks in ``realtime``.
+
+        ``poll`` (realtime only) busy-polls the bus instead of sleeping in it: one core for a
+        SYNC-to-answer latency that no longer includes waking an idle CPU (≈0.5 ms on VMs).
+        """
         self.start()
         if self.clock == "sync":
             while not stop():
@@ -282,7 +286,7 @@ class Emulator:
         deadline = self._t0_wall + REALTIME_TICK_S
         while not stop():
             while (remaining := deadline - time.monotonic()) > 0:
-                msg = self.bus.recv(remaining)
+                msg = self.bus.recv(0.0 if poll else remaining)
                 if msg is not None:
                     self.handle(msg)
             self.plant.advance_to(deadline - self._t0_wall)
