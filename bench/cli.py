@@ -21,7 +21,7 @@ from bench.recorder import SignalRecorder
 from bench.runner import run_campaign
 from drivers.channel import Inbox
 from drivers.errors import DeviceError
-from drivers.protocol import Codec
+from drivers.protocol import Codec, protocol_table
 from drivers.transport import open_bus
 from drivers.yamlconfig import ConfigError
 
@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
 
     listing = sub.add_parser("list", help="list shipped campaigns, stations and presets")
     listing.set_defaults(func=cmd_list)
+
+    protocol = sub.add_parser("protocol", help="print the CAN protocol table generated from the DBC (Markdown)")
+    protocol.set_defaults(func=lambda a: print(protocol_table(Codec())) or EXIT_OK)
     return parser
 
 

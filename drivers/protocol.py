@@ -396,3 +396,20 @@ def _message_spec(message: cantools.database.can.Message) -> MessageSpec:
         signals=tuple(signals),
         comment=message.comment or "",
     )
+
+
+def protocol_table(codec: Codec) -> str:
+    """The protocol as a Markdown table, generated from the DBC (the README embeds this output)."""
+    rows = ["| ID | message | sender | DLC | timing | E2E DataID | signals (start\\|length, scale, unit, range) |",
+            "|---|---|---|---|---|---|---|"]
+    for spec in sorted(codec.messages, key=lambda s: s.frame_id):
+        timing = {"OnSync": "every SYNC", "OnEvent": "on demand"}.get(spec.send_type, "")
+        if spec.send_type == "Cyclic" and spec.cycle_time_s:
+            timing = f"{spec.cycle_time_s * 1e3:g} ms"
+        signals = "; ".join(
+            f"`{s.name}` {s.start}\\|{s.length}, ×{s.scale:g}{' ' + s.unit if s.unit else ''}, [{s.minimum:g}, {s.maximum:g}]"
+            for s in spec.signals
+        )
+        data_id = f"0x{spec.data_id:02X}" if spec.data_id is not None else "–"
+        rows.append(f"| 0x{spec.frame_id:03X} | {spec.name} | {spec.senders[0]} | {spec.dlc} | {timing} | {data_id} | {signals} |")
+    return "\n".join(rows)
