@@ -139,7 +139,8 @@ def run_one(
     run_dir.mkdir(parents=True, exist_ok=True)
     base_dir = Path(campaign.source).parent if campaign.source else Path(".")
     reference = references.make(test.reference, base_dir)
-    context = ControllerContext(station.gear, station.period_s, station.safety.speed_limit_rpm, station.safety.torque_limit_nm)
+    context = ControllerContext(station.gear, station.period_s, station.safety.speed_limit_rpm, station.safety.torque_limit_nm,
+                                preset.name, base_dir)
     controller = controllers.make(spec, context)
     internals = tuple(sorted(controller.internals()))
     meta = _meta(campaign, station, connection, preset, test, spec, repeat)

@@ -8,11 +8,16 @@ from typing import Any
 
 from bench.config import ControllerSpec
 from bench.controllers.base import Command, Controller, ControllerContext, Measurement, Setpoint
+from bench.controllers.adrc import AdrcController, AdrcParams
+from bench.controllers.ibac import IbacController, IbacParams, LugreFfController, LugreFfParams
 from bench.controllers.pid import PidController, PidParams
 from drivers.yamlconfig import build
 
 REGISTRY: dict[str, tuple[type, Any]] = {
     "pid": (PidParams, PidController),
+    "ibac": (IbacParams, IbacController),
+    "lugre_ff": (LugreFfParams, LugreFfController),
+    "adrc": (AdrcParams, AdrcController),
 }
 
 

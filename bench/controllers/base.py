@@ -6,6 +6,7 @@ command back; everything else (safety limits, CAN, recording) happens below or a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 from bench.config import GearSpec
@@ -45,6 +46,8 @@ class ControllerContext:
     period_s: float
     speed_limit_rpm: float
     torque_limit_nm: float
+    preset: str = "rig"  # the emulator preset (or "rig"): a friction file path may name it as {preset}
+    base_dir: Path = Path(".")  # relative paths in controller parameters are relative to the campaign
 
 
 class Controller(Protocol):

@@ -1,0 +1,61 @@
+"""Active disturbance rejection control: a model-free rival (the paper's future work).
+
+The speed-commanded gear is, to first order, θ̇ = b0·u + f with b0 = N (rudder speed per motor
+speed) and f everything else: friction, stiction, oil compression, leakage, load. A 2nd-order
+extended state observer estimates θ and f from the measured angle and the applied command; the
+control cancels f and closes a proportional loop at ω_c (bandwidth parameterisation, Gao 2003).
+No friction model, no identification.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
+from bench.controllers.common import RPM_TO_RAD_S, TrackingFilter
+from drivers.cia402 import MODE_CSV
+from drivers.yamlconfig import ranged
+
+
+@dataclass(frozen=True)
+class AdrcParams:
+    omega_c: float = ranged(10.0, 0.1, 200.0, "closed-loop bandwidth, 1/s")
+    omega_o: float = ranged(40.0, 0.1, 2000.0, "observer bandwidth, 1/s (3-10 × ω_c)")
+    b0_scale: float = ranged(1.0, 0.1, 10.0, "b0 = scale × N")
+    prefilter_rad_s: float = ranged(0.0, 0.0, 1000.0, "tracking filter ω_f (0 = off)")
+    rate_limit_rad_s: float = ranged(0.18, 0.001, 10.0)
+    accel_limit_rad_s2: float = ranged(0.0, 0.0, 1000.0, "0 = none")
+    speed_limit_rpm: float | None = None
+
+
+class AdrcController:
+    mode = MODE_CSV
+
+    def __init__(self, params: AdrcParams, context: ControllerContext) -> None:
+        self.params = params
+        self.b0 = params.b0_scale * context.gear.ratio
+        self.limit = (params.speed_limit_rpm or context.speed_limit_rpm) * RPM_TO_RAD_S
+        self.filter = TrackingFilter(params.prefilter_rad_s, params.rate_limit_rad_s, params.accel_limit_rad_s2)
+        self.reset()
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self.z1: float | None = None
+        self.z2 = 0.0
+        self.u = 0.0
+
+    def update(self, dt: float, ref: Setpoint, meas: Measurement) -> Command:
+        p = self.params
+        theta = math.radians(meas.angle_deg)
+        if self.z1 is None:
+            self.z1 = theta
+        theta_d, dtheta_d, _ = self.filter.update(ref, dt)
+        error = theta - self.z1
+        self.z1 += dt * (self.z2 + self.b0 * self.u + 2 * p.omega_o * error)
+        self.z2 += dt * (p.omega_o**2 * error)
+        u = (p.omega_c * (theta_d - self.z1) + dtheta_d - self.z2) / self.b0
+        self.u = max(-self.limit, min(self.limit, u))  # the observer sees the command actually applied
+        return Command(velocity_rpm=self.u / RPM_TO_RAD_S)
+
+    def internals(self) -> dict[str, float]:
+        return {"adrc_disturbance_deg_s": math.degrees(self.z2), "adrc_angle_est_deg": math.degrees(self.z1 or 0.0)}

@@ -1,0 +1,179 @@
+"""Integral back-stepping adaptive control with dual LuGre observers (plant-model.md §6).
+
+Two forms share the design of step 1 (integral tracking) and of the observers and adaptive laws:
+
+- ``form: speed`` (the rig: the drive runs its own speed loop, CiA-402 CSV). Step 2 asks for a load
+  pressure p_d; step 3 turns it into the motor speed that makes that pressure, through the circuit's
+  continuity equation, with a command filter for ṗ_d (dynamic-surface control).
+- ``form: torque`` (CiA-402 CST): the rigid reduced model in rudder coordinates, K·u = Ĵ·α̇1 + … .
+
+The practical rules of §6.4 are parameters, each with a test that fails without it: exact observer
+update, σ1 terms dropped (or tapered), projection plus σ-modification, tracking prefilter, command
+filter. ``lugre_ff`` is this controller with adaptation off (the ablation).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
+from bench.controllers.common import (
+    RPM_TO_RAD_S,
+    FrictionModel,
+    LugreObserver,
+    RudderSpeedEstimator,
+    TrackingFilter,
+    adapt,
+    load_friction,
+)
+from drivers.cia402 import MODE_CSV, MODE_CST
+from drivers.yamlconfig import ranged
+
+
+@dataclass(frozen=True)
+class IbacParams:
+    form: Literal["speed", "torque"] = "speed"
+    friction: Any = "friction/identified-{preset}.yaml"  # a friction file (path) or inline values
+    k1: float = ranged(10.0, 0.0, 1000.0, "1/s")
+    ki: float = ranged(10.0, 0.0, 1e5, "1/s²")
+    k2: float | None = None  # N·m·s/rad; default 2500 (speed) or 50·J_eq (torque)
+    k3: float = ranged(100.0, 0.0, 1e5, "pressure loop gain as a multiple of C_h, 1/s (speed form)")
+    prefilter_rad_s: float = ranged(80.0, 0.0, 1000.0, "tracking filter ω_f (0 = off)")
+    rate_limit_rad_s: float = ranged(0.18, 0.001, 10.0, "rudder speed limit of the filtered reference")
+    accel_limit_rad_s2: float = ranged(5.0, 0.0, 1000.0, "rudder acceleration limit of the filtered reference (0 = none)")
+    command_filter_s: float = ranged(0.01, 0.0, 1.0, "τ_f of the p_d command filter (0 = raw differencing)")
+    rho0: float = ranged(1e-3, 0.0, 10.0)
+    rho1: float = ranged(1e-3, 0.0, 10.0)
+    observer: Literal["exact", "euler"] = "exact"
+    sigma1_feedforward: bool = False
+    sigma1_taper_rad_s: float = ranged(0.0, 0.0, 10.0, "ω_d of σ1(ω) when the σ1 terms are fed forward")
+    adapt: bool = True
+    gamma_theta: float = ranged(0.01, 0.0, 100.0)
+    gamma_load: float = ranged(1e4, 0.0, 1e9)
+    gamma_j: float = ranged(0.0, 0.0, 1e9)
+    gamma_b: float = ranged(0.0, 0.0, 1e12)
+    leakage: float = ranged(0.15, 0.0, 100.0, "σ-modification, 1/s")
+    projection: bool = True
+    theta_bounds: tuple[float, ...] = (0.2, 3.0)
+    load_bound_nm: float = ranged(5000.0, 0.0, 1e6)
+    inertia: float | None = None  # kg·m², default from the nameplate (J_m or J_eq)
+    speed_limit_rpm: float | None = None
+
+
+class IbacController:
+    def __init__(self, params: IbacParams, context: ControllerContext) -> None:
+        self.params = params
+        self.gear = gear = context.gear
+        self.friction: FrictionModel = load_friction(params.friction, context.base_dir, context.preset)
+        self.mode = MODE_CSV if params.form == "speed" else MODE_CST
+        self.ratio = gear.ratio
+        self.q_p = gear.pump_displacement_m3_rev / (2 * math.pi)
+        self.d_m = gear.vane_displacement_m3_rad
+        self.c_h = gear.oil_volume_m3 / (4 * gear.bulk_modulus_pa)
+        self.c_t = gear.leakage_m3_s_pa
+        eta = gear.pump_efficiency
+        self.j_eq = gear.rudder_inertia_kg_m2 + eta * gear.motor_inertia_kg_m2 / self.ratio**2
+        self.k_torque = eta / self.ratio  # rudder N·m per motor N·m
+        if params.form == "speed":
+            self.j0 = params.inertia or gear.rudder_inertia_kg_m2
+            self.k2 = params.k2 if params.k2 is not None else 2500.0
+        else:
+            self.j0 = params.inertia or self.j_eq
+            self.k2 = params.k2 if params.k2 is not None else 50.0 * self.j_eq
+        self.speed_limit = (params.speed_limit_rpm or context.speed_limit_rpm) * RPM_TO_RAD_S
+        self.torque_limit = context.torque_limit_nm
+        self.filter = TrackingFilter(params.prefilter_rad_s, params.rate_limit_rad_s, params.accel_limit_rad_s2)
+        self.speed = RudderSpeedEstimator(gear)
+        self.observer = LugreObserver(self.friction, params.rho0, params.rho1, exact=params.observer == "exact")
+        self.reset()
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self.speed.reset()
+        self.observer.reset()
+        self.chi = 0.0
+        self.theta_f = 1.0
+        self.load = self.friction.load_torque
+        self.j = self.j0
+        self.b = self.friction.sigma2
+        self.p_bar: float | None = None
+        self.p_prev: float | None = None
+        self._saturated = 0
+        self._last: dict[str, float] = {}
+
+    def update(self, dt: float, ref: Setpoint, meas: Measurement) -> Command:
+        p = self.params
+        theta_d, dtheta_d, ddtheta_d = self.filter.update(ref, dt)
+        w, p_l = self.speed.update(meas, dt)
+        e1 = theta_d - math.radians(meas.angle_deg)
+        if self._saturated == 0 or self._saturated * e1 < 0:  # integral anti-windup
+            self.chi += e1 * dt
+        alpha1 = dtheta_d + p.k1 * e1 + p.ki * self.chi
+        e2 = alpha1 - w
+        dalpha1 = ddtheta_d + p.k1 * (dtheta_d - w) + p.ki * e1
+        fr = self.friction
+        phi = fr.sigma0 * self.observer.z0
+        if p.sigma1_feedforward:
+            sigma1 = fr.sigma1 * (math.exp(-(w / p.sigma1_taper_rad_s) ** 2) if p.sigma1_taper_rad_s > 0 else 1.0)
+            phi += sigma1 * (w - fr.rate(w) * self.observer.z1)
+        torque = self.j * dalpha1 + e1 + self.k2 * e2 + self.b * w + self.theta_f * phi + self.load  # rudder N·m
+        if p.form == "speed":
+            command, raw = self._speed_command(torque, w, p_l, e2, dt)
+        else:
+            raw = torque / self.k_torque
+            command = Command(torque_nm=max(-self.torque_limit, min(self.torque_limit, raw)))
+            limit = self.torque_limit
+            self._saturated = 1 if raw > limit else -1 if raw < -limit else 0
+        self.observer.update(w, e2, dt)
+        if p.adapt:
+            self._adapt(e2, phi, dalpha1, w, dt)
+        self._last = {"ibac_theta_f": self.theta_f, "ibac_load_nm": self.load, "ibac_z0_urad": self.observer.z0 * 1e6,
+                      "ibac_speed_est_deg_s": math.degrees(w), "ibac_e2_deg_s": math.degrees(e2)}
+        return command
+
+    def _speed_command(self, torque: float, w: float, p_l: float, e2: float, dt: float) -> tuple[Command, float]:
+        p = self.params
+        p_d = torque / self.d_m
+        if p.command_filter_s > 0:
+            if self.p_bar is None:
+                self.p_bar = p_l
+            dp_d = (p_d - self.p_bar) / p.command_filter_s
+            self.p_bar += dt * dp_d
+            target = self.p_bar
+        else:  # raw differencing of p_d (what the command filter avoids)
+            dp_d = 0.0 if self.p_prev is None else (p_d - self.p_prev) / dt
+            self.p_prev = p_d
+            target = p_d
+        e3 = target - p_l
+        flow = self.c_h * dp_d + self.d_m * w + self.c_t * p_l + p.k3 * self.c_h * e3 + self.d_m * e2
+        motor = flow / self.q_p
+        self._saturated = 1 if motor > self.speed_limit else -1 if motor < -self.speed_limit else 0
+        motor = max(-self.speed_limit, min(self.speed_limit, motor))
+        return Command(velocity_rpm=motor / RPM_TO_RAD_S), motor
+
+    def _adapt(self, e2: float, phi: float, dalpha1: float, w: float, dt: float) -> None:
+        p = self.params
+        low, high = p.theta_bounds
+        self.theta_f = adapt(self.theta_f, p.gamma_theta * e2 * phi, dt, p.leakage, 1.0, low, high, p.projection)
+        self.load = adapt(self.load, p.gamma_load * e2, dt, p.leakage, self.friction.load_torque,
+                          -p.load_bound_nm, p.load_bound_nm, p.projection)
+        if p.gamma_j:
+            self.j = adapt(self.j, p.gamma_j * e2 * dalpha1, dt, p.leakage, self.j0, 0.2 * self.j0, 4 * self.j0, p.projection)
+        if p.gamma_b:
+            self.b = adapt(self.b, p.gamma_b * e2 * w, dt, p.leakage, self.friction.sigma2, 0.0, 10 * self.friction.sigma2 + 1e4,
+                           p.projection)
+
+    def internals(self) -> dict[str, float]:
+        return self._last or {k: 0.0 for k in ("ibac_theta_f", "ibac_load_nm", "ibac_z0_urad", "ibac_speed_est_deg_s", "ibac_e2_deg_s")}
+
+
+@dataclass(frozen=True)
+class LugreFfParams(IbacParams):
+    """``lugre_ff``: the same LuGre compensation with every adaptation off."""
+
+    adapt: bool = False
+
+
+class LugreFfController(IbacController):
+    pass

@@ -1,0 +1,136 @@
+"""The model-based controllers: each practical rule of plant-model.md §6.4 has a test that fails without it."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench.config import CampaignConfig, CampaignTest, ControllerSpec, ReferenceSpec, load_station
+from bench.controllers.common import FrictionModel, LugreObserver, TrackingFilter, adapt
+from bench.controllers.base import Setpoint
+from bench.recorder import read_signals
+from bench.runner import run_campaign
+
+TRUE_REALISTIC = {"tc": 1000.0, "ts": 1500.0, "ws": 0.02, "sigma0": 1.5e7, "sigma1": 2.74e4, "sigma2": 2500.0}
+STEP = CampaignTest("step", ReferenceSpec(type="step", amplitude_deg=5.0, at_s=0.2), 1.0)
+SINE = CampaignTest("sine", ReferenceSpec(type="sine", amplitude_deg=5.0, frequency_hz=0.2), 5.0)
+
+
+def closed_loop(tmp_path: Path, test: CampaignTest, controller_type: str, preset: str = "realistic",
+                **params: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    if controller_type in ("ibac", "lugre_ff"):
+        params.setdefault("friction", TRUE_REALISTIC)
+    spec = ControllerSpec("c", controller_type, params)
+    out = tmp_path / f"{controller_type}-{len(list(tmp_path.iterdir()))}"
+    summary = run_campaign(CampaignConfig(name="t", tests=(test,), controllers=(spec,), presets=(preset,)),
+                           load_station(None), out)
+    run = summary["runs"][0]
+    signals = read_signals(out / run["dir"] / "signals.csv")
+    test_rows = signals["phase"] == 2
+    return run, {k: v[test_rows] for k, v in signals.items()}
+
+
+def total_variation(x: np.ndarray) -> float:
+    return float(np.sum(np.abs(np.diff(x))))
+
+
+@pytest.mark.parametrize("controller", ["ibac", "lugre_ff", "adrc"])
+def test_controllers_track_a_sine_far_better_than_pid(tmp_path: Path, controller: str) -> None:
+    pid, _ = closed_loop(tmp_path, SINE, "pid")
+    run, _ = closed_loop(tmp_path, SINE, controller)
+    assert run["outcome"] == "pass"
+    assert run["metrics"]["iae_deg_s"] < 0.1 * pid["metrics"]["iae_deg_s"]
+    assert run["metrics"]["stick_slip_s"] < 0.1 * pid["metrics"]["stick_slip_s"]
+
+
+def test_torque_form_tracks_too(tmp_path: Path) -> None:
+    run, signals = closed_loop(tmp_path, SINE, "ibac", form="torque")
+    assert run["outcome"] == "pass" and run["metrics"]["max_error_deg"] < 0.5
+    assert np.any(signals["cmd_torque_nm"] != 0) and np.all(signals["cmd_speed_rpm"] == 0)
+
+
+def test_rule1_exact_observer_update_is_stable_where_euler_is_not() -> None:
+    friction = FrictionModel(**TRUE_REALISTIC)
+    w = 0.2  # sliding: a = σ0·|ω|/Tc = 3000 1/s, a·T_s = 3 at 1 kHz
+    exact, euler = LugreObserver(friction, 0.0, 0.0, exact=True), LugreObserver(friction, 0.0, 0.0, exact=False)
+    for _ in range(50):
+        exact.update(w, 0.0, 1e-3)
+        euler.update(w, 0.0, 1e-3)
+    z_steady = friction.steady(w) / friction.sigma0
+    assert exact.z0 == pytest.approx(z_steady, rel=1e-9)
+    assert abs(euler.z0) > 1e3 * z_steady, "explicit Euler diverges at a·T_s = 3"
+
+
+def p99_step(x: np.ndarray) -> float:
+    return float(np.percentile(np.abs(np.diff(x)), 99))
+
+
+def test_rule2_sigma1_feedforward_chatters(tmp_path: Path) -> None:
+    default_run, default = closed_loop(tmp_path, SINE, "ibac")
+    sigma1_run, with_sigma1 = closed_loop(tmp_path, SINE, "ibac", sigma1_feedforward=True)
+    # measured: ×1.9 total variation, ×2.0 period-to-period steps, +20 % peak power
+    assert total_variation(with_sigma1["cmd_speed_rpm"]) > 1.5 * total_variation(default["cmd_speed_rpm"])
+    assert p99_step(with_sigma1["cmd_speed_rpm"]) > 1.5 * p99_step(default["cmd_speed_rpm"])
+    assert sigma1_run["metrics"]["peak_power_w"] > default_run["metrics"]["peak_power_w"]
+
+
+def test_rule3_projection_and_leakage_keep_the_adaptation_bounded() -> None:
+    value_free, value_safe = 1.0, 1.0
+    for _ in range(200_000):  # 200 s of a persistent bias in the adaptation signal (an unmodelled load, noise)
+        value_free = adapt(value_free, 0.05, 1e-3, 0.0, 1.0, 0.2, 3.0, project=False)
+        value_safe = adapt(value_safe, 0.05, 1e-3, 0.15, 1.0, 0.2, 3.0, project=True)
+    assert value_free > 10.0
+    assert value_safe == pytest.approx(1.0 + 0.05 / 0.15, rel=1e-3)
+
+
+def test_rule3_in_closed_loop_the_friction_scale_stays_in_its_bounds(tmp_path: Path) -> None:
+    wrong = dict(TRUE_REALISTIC, tc=500.0, ts=750.0)  # a deliberately wrong (halved) friction file
+    run, signals = closed_loop(tmp_path, SINE, "ibac", friction=wrong, gamma_theta=0.05)
+    theta = signals["ibac_theta_f"]
+    assert 0.2 <= theta.min() and theta.max() <= 3.0
+    assert theta[-1] > 1.3, "adaptation moved the friction scale toward the truth (×2)"
+    assert run["outcome"] == "pass"
+
+
+def test_rule4_the_tracking_prefilter_tames_a_step(tmp_path: Path) -> None:
+    filtered, _ = closed_loop(tmp_path, STEP, "ibac")
+    raw, _ = closed_loop(tmp_path, STEP, "ibac", prefilter_rad_s=0.0)
+    assert raw["metrics"]["peak_power_w"] > 2 * filtered["metrics"]["peak_power_w"]
+    assert raw["metrics"]["overshoot_pct"] > filtered["metrics"]["overshoot_pct"]
+
+
+def test_tracking_filter_passes_smooth_references_and_limits_steps() -> None:
+    f = TrackingFilter(80.0, 0.18, 5.0)
+    w = 2 * math.pi * 0.2
+    for k in range(3000):
+        t = k * 1e-3
+        out = f.update(Setpoint(5 * math.sin(w * t) + 1.0, 5 * w * math.cos(w * t), -5 * w * w * math.sin(w * t)), 1e-3)
+    assert math.degrees(out[0]) == pytest.approx(5 * math.sin(w * 2.999) + 1.0, abs=4e-3), "no lag beyond the half period of holding r(t)"
+    lagging = TrackingFilter(80.0, 0.18, 5.0)
+    for k in range(3000):  # the same reference without its derivatives: a plain prefilter lags it
+        t = k * 1e-3
+        late = lagging.update(Setpoint(5 * math.sin(w * t) + 1.0), 1e-3)
+    assert abs(math.degrees(late[0]) - (5 * math.sin(w * 2.999) + 1.0)) > 0.1
+    step = TrackingFilter(80.0, 0.18, 5.0)
+    rates, accels = [], []
+    for _ in range(1000):
+        _, rate, accel = step.update(Setpoint(5.0), 1e-3)
+        rates.append(rate)
+        accels.append(accel)
+    assert max(rates) <= 0.18 + 1e-12 and max(np.abs(accels)) <= 5.0 + 1e-12
+
+
+def test_rule5_the_command_filter_keeps_the_speed_command_smooth(tmp_path: Path) -> None:
+    filtered_run, filtered = closed_loop(tmp_path, SINE, "ibac")
+    raw_run, raw = closed_loop(tmp_path, SINE, "ibac", command_filter_s=0.0)
+    # measured: ×3.5 period-to-period steps of the speed command, ×2.5 peak power
+    assert p99_step(raw["cmd_speed_rpm"]) > 2.5 * p99_step(filtered["cmd_speed_rpm"])
+    assert raw_run["metrics"]["peak_power_w"] > 1.8 * filtered_run["metrics"]["peak_power_w"]
+
+
+def test_lugre_ff_does_not_adapt(tmp_path: Path) -> None:
+    _, signals = closed_loop(tmp_path, SINE, "lugre_ff")
+    assert np.all(signals["ibac_theta_f"] == 1.0)
