@@ -68,6 +68,17 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("--out", type=Path, default=None, help="CSV to write (default: replay.csv beside the log)")
     replay.set_defaults(func=cmd_replay)
 
+    compare = sub.add_parser("compare", help="print a summary.json as the README's results table (Markdown)")
+    compare.add_argument("summary", type=Path)
+    compare.set_defaults(func=cmd_compare)
+
+    ident = sub.add_parser("identify", help="identify the LuGre friction of the station's gear; write a friction file")
+    ident.add_argument("--station", default=None)
+    ident.add_argument("--preset", default=None, help="emulator preset to identify (default: the station's)")
+    ident.add_argument("--out", type=Path, default=Path("friction.yaml"), help="friction file to write")
+    ident.add_argument("--runs", type=Path, default=None, help="where the identification runs go")
+    ident.set_defaults(func=cmd_identify)
+
     listing = sub.add_parser("list", help="list shipped campaigns, stations and presets")
     listing.set_defaults(func=cmd_list)
 
@@ -259,6 +270,42 @@ def _replay_row(inbox: Inbox, head: list[float]) -> list[float]:
         sample = inbox.latest(name)
         row.append(float(sample.values[signal_name]) if sample is not None else float("nan"))
     return row
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import json
+
+    from bench.compare import markdown
+
+    if not args.summary.exists():
+        raise BenchError(f"{args.summary}: no such summary file")
+    print(markdown(json.loads(args.summary.read_text(encoding="utf-8"))))
+    return EXIT_OK
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from bench.identify import compare_with_truth, identify_from_runs, write_friction_file
+    from plant_emulator.params import load_preset
+
+    station = load_station(args.station)
+    preset = args.preset or station.preset
+    campaign = replace(load_campaign("identify"), presets=(preset,))
+    runs = args.runs or Path("runs") / f"{dt.datetime.now():%Y%m%d-%H%M%S}-identify-{preset}"
+    stop = StopRequest()
+    with _signals_stop(stop):
+        summary = run_campaign(campaign, station, runs, stop=stop,
+                               progress=lambda text: print(text, file=sys.stderr, flush=True))
+    if exit_code(summary) != EXIT_OK:
+        raise BenchError(f"identification runs did not all pass (see {runs}/summary.json)")
+    values = identify_from_runs(runs, summary, station.gear)
+    write_friction_file(args.out, values, f"identified on {station.name}" + (f", preset {preset}" if station.emulator != "none" else "")
+                        + f", runs in {runs}")
+    print(f"friction file {args.out}: " + ", ".join(f"{k}={values[k]}" for k in ("tc", "ts", "ws", "sigma0", "sigma2", "load_torque")))
+    if station.emulator != "none":
+        print(f"{'parameter':20s} {'identified':>12s} {'emulator truth':>15s} {'error':>8s}")
+        for name, found, true in compare_with_truth(values, load_preset(preset).plant):
+            print(f"{name:20s} {found:12.5g} {true:15.5g} {100 * (found - true) / true:+7.1f} %")
+    return EXIT_OK
 
 
 def cmd_list(args: argparse.Namespace) -> int:

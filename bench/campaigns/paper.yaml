@@ -1,7 +1,7 @@
 # The paper's tests (plant-model.md §5): +5° and -5° steps at 0.2 s, and a 5° sine of period 5 s
 # over 10 s, on the realistic and the paper-look-alike presets.
 name: paper
-description: Seed paper Figs. 7-9 - step, negative step and sine, uncompensated PID baseline
+description: Seed paper Figs. 7-9 - step, negative step and sine; PID against friction compensation and ADRC
 presets: [realistic, paper]
 tests:
   - name: step_pos
@@ -14,6 +14,18 @@ tests:
     reference: {type: sine, amplitude_deg: 5.0, frequency_hz: 0.2}
     duration_s: 10.0
 controllers:
-  - name: pid
+  - name: pid                      # the baseline: no friction compensation (the paper's Fig. 6A)
     type: pid
     params: {kp: 8.0, ki: 4.0, kd: 0.0}
+  - name: ibac                     # integral back-stepping adaptive, speed output (the rig's CSV mode)
+    type: ibac
+    params: {form: speed, friction: "friction/identified-{preset}.yaml"}
+  - name: ibac_torque              # the same design with torque output (CST mode, rigid model)
+    type: ibac
+    params: {form: torque, friction: "friction/identified-{preset}.yaml"}
+  - name: lugre_ff                 # the LuGre compensation with adaptation off (the ablation)
+    type: lugre_ff
+    params: {friction: "friction/identified-{preset}.yaml"}
+  - name: adrc                     # model-free: extended state observer, no friction model
+    type: adrc
+    params: {omega_c: 10.0, omega_o: 40.0}

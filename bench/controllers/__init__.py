@@ -10,6 +10,7 @@ from bench.config import ControllerSpec
 from bench.controllers.base import Command, Controller, ControllerContext, Measurement, Setpoint
 from bench.controllers.adrc import AdrcController, AdrcParams
 from bench.controllers.ibac import IbacController, IbacParams, LugreFfController, LugreFfParams
+from bench.controllers.open_loop import OpenLoopController, OpenLoopParams
 from bench.controllers.pid import PidController, PidParams
 from drivers.yamlconfig import build
 
@@ -18,6 +19,7 @@ REGISTRY: dict[str, tuple[type, Any]] = {
     "ibac": (IbacParams, IbacController),
     "lugre_ff": (LugreFfParams, LugreFfController),
     "adrc": (AdrcParams, AdrcController),
+    "open_loop": (OpenLoopParams, OpenLoopController),
 }
 
 

@@ -1,0 +1,57 @@
+"""The results table of a campaign's summary.json as Markdown, with the paper's numbers beside it.
+
+``bench compare runs/demo-paper/summary.json`` prints what the README shows under "Results".
+"""
+from __future__ import annotations
+
+from typing import Any
+
+#: Seed paper (Figs. 7-9 and §VII): uncompensated PID and the integral back-stepping adaptive controller.
+PAPER = {
+    ("step_pos", "pid"): {"dead_zone_s": 0.06, "peak_power_w": 7620.0},
+    ("step_pos", "ibac"): {"dead_zone_s": 0.007, "peak_power_w": 6020.0},
+    ("step_neg", "pid"): {"dead_zone_s": 0.23, "peak_power_w": 16000.0},
+    ("step_neg", "ibac"): {"dead_zone_s": 0.017, "peak_power_w": 6200.0},
+    ("sine", "pid"): {"peak_power_w": 11890.0},
+}
+PAPER_AVERAGES = {"dynamic_improvement_pct": 73.08, "power_reduction_pct": 36.39}
+
+COLUMNS = (
+    ("dead_zone_s", "dead zone", lambda v: f"{v * 1e3:.0f} ms"),
+    ("stick_slip_s", "stuck", lambda v: f"{v:.3f} s"),
+    ("flat_top_s", "flat top", lambda v: f"{v * 1e3:.0f} ms"),
+    ("overshoot_pct", "overshoot", lambda v: f"{v:.1f} %"),
+    ("iae_deg_s", "IAE", lambda v: f"{v:.3f} °·s"),
+    ("max_error_deg", "max error", lambda v: f"{v:.2f}°"),
+    ("peak_power_w", "peak power", lambda v: f"{v / 1e3:.2f} kW"),
+    ("energy_j", "energy", lambda v: f"{v:.0f} J"),
+)
+
+
+def _cell(key: str, value: Any, fmt: Any) -> str:
+    return fmt(value) if value is not None else "–"
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    lines = []
+    header = "| test | controller | preset | " + " | ".join(c[1] for c in COLUMNS) + " |"
+    lines += [header, "|" + "---|" * (3 + len(COLUMNS))]
+    for run in summary["runs"]:
+        cells = [_cell(key, run["metrics"].get(key), fmt) for key, _, fmt in COLUMNS]
+        lines.append(f"| {run['test']} | {run['controller']} | {run['preset']} | " + " | ".join(cells) + " |")
+        paper = PAPER.get((run["test"], run["controller"]))
+        if paper is not None and run["preset"] == summary["runs"][0]["preset"]:
+            paper_cells = [_cell(key, paper.get(key), fmt) for key, _, fmt in COLUMNS]
+            lines.append(f"| {run['test']} | *paper: {run['controller']}* | *prototype* | " + " | ".join(paper_cells) + " |")
+    comparison = summary.get("comparison") or {}
+    if comparison:
+        lines += ["", f"| controller (vs {comparison['baseline']}) | preset | dynamic improvement | motor power reduction |",
+                  "|---|---|---|---|"]
+        for name, per_preset in comparison["controllers"].items():
+            for preset, values in per_preset.items():
+                dyn, power = values["dynamic_improvement_pct"], values["power_reduction_pct"]
+                lines.append(f"| {name} | {preset} | {dyn:+.1f} % | {power:+.1f} % |" if dyn is not None and power is not None
+                             else f"| {name} | {preset} | – | – |")
+        lines.append(f"| *paper: ibac* | *prototype* | *+{PAPER_AVERAGES['dynamic_improvement_pct']} %* | "
+                     f"*+{PAPER_AVERAGES['power_reduction_pct']} %* |")
+    return "\n".join(lines)

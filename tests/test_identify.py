@@ -1,0 +1,40 @@
+"""Friction identification on the emulator comes close to the truth, from recorded signals only."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from bench.config import load_campaign, load_station
+from bench.controllers.common import load_friction
+from bench.identify import compare_with_truth, identify_from_runs, write_friction_file
+from bench.runner import run_campaign
+from plant_emulator.params import load_preset
+
+
+def test_identification_recovers_the_realistic_friction(tmp_path: Path) -> None:
+    station = load_station(None)
+    summary = run_campaign(replace(load_campaign("identify"), presets=("realistic",)), station, tmp_path / "runs")
+    assert all(run["outcome"] == "pass" for run in summary["runs"])
+    values = identify_from_runs(tmp_path / "runs", summary, station.gear)
+    errors = {name: (found - true) / true for name, found, true in compare_with_truth(values, load_preset("realistic").plant)}
+    assert abs(errors["tc"]) < 0.08
+    assert abs(errors["ts"]) < 0.05
+    assert abs(errors["sigma2 (incl. b_m)"]) < 0.2
+    assert abs(errors["ws"]) < 0.4, "ωs is the least well-determined parameter (measured: −27 %)"
+    assert values["std"]["ws_low"] < values["ws"] < values["std"]["ws_high"]
+    assert 0.5 < 1 + errors["sigma0"] < 1.5
+    assert abs(values["load_torque"]) < 50
+    path = tmp_path / "friction.yaml"
+    write_friction_file(path, values, "test")
+    model = load_friction(str(path), tmp_path, "realistic")
+    assert model.tc == pytest.approx(values["tc"]) and model.std["ws_low"] == values["std"]["ws_low"]
+
+
+def test_shipped_friction_files_load() -> None:
+    from bench.config import CAMPAIGNS_DIR
+
+    for name in ("identified-realistic", "identified-paper", "wrong-half"):
+        load_friction(f"friction/{name}.yaml", CAMPAIGNS_DIR, "x")
+    assert load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper").load_torque < -500
