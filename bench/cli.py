@@ -70,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
 
     compare = sub.add_parser("compare", help="print a summary.json as the README's results table (Markdown)")
     compare.add_argument("summary", type=Path)
+    compare.add_argument("--metrics", default=None, help="comma-separated metric columns (default: the paper's)")
+    compare.add_argument("--no-paper", action="store_true", help="leave out the paper's numbers and the averages")
     compare.set_defaults(func=cmd_compare)
 
     ident = sub.add_parser("identify", help="identify the LuGre friction of the station's gear; write a friction file")
@@ -144,7 +146,7 @@ SUMMARY_COLUMNS = (
 
 
 def print_summary(summary: dict[str, Any]) -> None:
-    header = f"{'test':14s} {'controller':12s} {'preset':10s} {'outcome':9s} " + " ".join(f"{c[1]:>11s}" for c in SUMMARY_COLUMNS)
+    header = f"{'test':14s} {'controller':12s} {'preset':14s} {'outcome':9s} " + " ".join(f"{c[1]:>11s}" for c in SUMMARY_COLUMNS)
     print(header)
     print("-" * len(header))
     for run in summary["runs"]:
@@ -156,7 +158,7 @@ def print_summary(summary: dict[str, Any]) -> None:
             else:
                 cells.append(f"{value * scale:11.3f}" if value is not None else f"{'-':>11s}")
         outcome = run["outcome"] + ("*" if run.get("trip") else "")
-        print(f"{run['test'][:14]:14s} {run['controller'][:12]:12s} {run['preset'][:10]:10s} {outcome:9s} " + " ".join(cells))
+        print(f"{run['test'][:14]:14s} {run['controller'][:12]:12s} {run['preset'][:14]:14s} {outcome:9s} " + " ".join(cells))
     comparison = summary.get("comparison") or {}
     for name, per_preset in comparison.get("controllers", {}).items():
         for preset, values in per_preset.items():
@@ -279,7 +281,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if not args.summary.exists():
         raise BenchError(f"{args.summary}: no such summary file")
-    print(markdown(json.loads(args.summary.read_text(encoding="utf-8"))))
+    metrics = tuple(args.metrics.split(",")) if args.metrics else ("dead_zone_s", "stick_slip_s", "flat_top_s", "overshoot_pct",
+                                                                   "iae_deg_s", "max_error_deg", "peak_power_w", "energy_j")
+    print(markdown(json.loads(args.summary.read_text(encoding="utf-8")), metrics, not args.no_paper))
     return EXIT_OK
 
 

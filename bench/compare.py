@@ -25,6 +25,7 @@ COLUMNS = (
     ("max_error_deg", "max error", lambda v: f"{v:.2f}°"),
     ("peak_power_w", "peak power", lambda v: f"{v / 1e3:.2f} kW"),
     ("energy_j", "energy", lambda v: f"{v:.0f} J"),
+    ("settling_time_s", "settling", lambda v: f"{v:.2f} s"),
 )
 
 
@@ -32,19 +33,21 @@ def _cell(key: str, value: Any, fmt: Any) -> str:
     return fmt(value) if value is not None else "–"
 
 
-def markdown(summary: dict[str, Any]) -> str:
+def markdown(summary: dict[str, Any], metrics: tuple[str, ...] | None = None, paper_rows: bool = True) -> str:
+    """The table; ``metrics`` picks columns (default: the paper's), ``paper_rows`` adds the paper's numbers."""
+    columns = [c for c in COLUMNS if metrics is None or c[0] in metrics]
     lines = []
-    header = "| test | controller | preset | " + " | ".join(c[1] for c in COLUMNS) + " |"
-    lines += [header, "|" + "---|" * (3 + len(COLUMNS))]
+    header = "| test | controller | preset | outcome | " + " | ".join(c[1] for c in columns) + " |"
+    lines += [header, "|" + "---|" * (4 + len(columns))]
     for run in summary["runs"]:
-        cells = [_cell(key, run["metrics"].get(key), fmt) for key, _, fmt in COLUMNS]
-        lines.append(f"| {run['test']} | {run['controller']} | {run['preset']} | " + " | ".join(cells) + " |")
-        paper = PAPER.get((run["test"], run["controller"]))
+        cells = [_cell(key, run["metrics"].get(key), fmt) for key, _, fmt in columns]
+        lines.append(f"| {run['test']} | {run['controller']} | {run['preset']} | {run['outcome']} | " + " | ".join(cells) + " |")
+        paper = PAPER.get((run["test"], run["controller"])) if paper_rows else None
         if paper is not None and run["preset"] == summary["runs"][0]["preset"]:
-            paper_cells = [_cell(key, paper.get(key), fmt) for key, _, fmt in COLUMNS]
-            lines.append(f"| {run['test']} | *paper: {run['controller']}* | *prototype* | " + " | ".join(paper_cells) + " |")
+            paper_cells = [_cell(key, paper.get(key), fmt) for key, _, fmt in columns]
+            lines.append(f"| {run['test']} | *paper: {run['controller']}* | *prototype* | | " + " | ".join(paper_cells) + " |")
     comparison = summary.get("comparison") or {}
-    if comparison:
+    if comparison and paper_rows:
         lines += ["", f"| controller (vs {comparison['baseline']}) | preset | dynamic improvement | motor power reduction |",
                   "|---|---|---|---|"]
         for name, per_preset in comparison["controllers"].items():

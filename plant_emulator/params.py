@@ -8,10 +8,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from drivers.yamlconfig import build, config_path, load_yaml, ranged
+from drivers.yamlconfig import ConfigError, build, config_path, load_yaml, ranged
 from plant_emulator.model import PARAM_NAMES
 
 PRESETS_DIR = Path(__file__).with_name("presets")
@@ -124,6 +125,7 @@ class Preset:
     sensors: SensorParams = field(default_factory=SensorParams)
     step_s: float = ranged(50e-6, 1e-6, 1e-3, "fixed integration step, s")
     load_torque: float = ranged(0.0, -1e6, 1e6, "constant external load torque on the rudder, N·m")
+    friction_scale: float = ranged(1.0, 0.0, 10.0, "multiplies the whole LuGre torque (cold oil: 2)")
     initial_angle_deg: float = ranged(0.0, -35.0, 35.0, "rudder angle at start, deg")
     name: str = "custom"
 
@@ -134,11 +136,35 @@ class Preset:
 def load_preset(name_or_path: str) -> Preset:
     """Load a shipped preset by name (``realistic``, ``paper``) or a preset file by path.
 
-    :raises ConfigError: unknown name, missing file, bad YAML, unknown key, bad value.
+    A preset may start from another (``base: realistic`` or a path relative to it) and override
+    any keys; ``plant:`` and ``sensors:`` merge key by key.
+
+    :raises ConfigError: unknown name, missing file, bad YAML, unknown key, bad value, a base loop.
     """
     path = config_path(name_or_path, PRESETS_DIR, "preset")
-    preset = build(Preset, load_yaml(path), str(path))
+    preset = build(Preset, _merged(path, ()), str(path))
     return replace(preset, name=path.stem) if preset.name == "custom" else preset
+
+
+def _merged(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
+    raw = load_yaml(path) or {}
+    if not isinstance(raw, dict) or "base" not in raw:
+        return raw  # type: ignore[no-any-return]
+    if path.resolve() in seen:
+        raise ConfigError(str(path), "preset bases form a loop")
+    base_name = raw.pop("base")
+    if not isinstance(base_name, str):
+        raise ConfigError(str(path), "key base: expected a preset name or path")
+    candidate = path.parent / base_name if base_name.endswith((".yaml", ".yml")) else Path(base_name)
+    merged = dict(_merged(config_path(str(candidate), PRESETS_DIR, "preset"), (*seen, path.resolve())))
+    for key, value in raw.items():
+        if key in ("plant", "sensors") and isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    if "name" not in raw:
+        merged.pop("name", None)  # a derived preset is named after its own file
+    return merged
 
 
 def shipped_presets() -> tuple[str, ...]:

@@ -34,6 +34,7 @@ class Plant:
         self.x[m.X_TH] = math.radians(self.preset.initial_angle_deg)
         self.u[:] = m.default_inputs()
         self.u[m.U_TLOAD] = self.preset.load_torque
+        self.u[m.U_FSCALE] = self.preset.friction_scale
         self.steps = 0
 
     @property

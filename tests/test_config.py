@@ -159,3 +159,16 @@ def test_random_text_gives_only_config_errors(tmp_path: Path, text: str) -> None
         load_station(str(path))
     except ConfigError:
         pass
+
+
+def test_preset_inheritance(tmp_path: Path) -> None:
+    (tmp_path / "cold.yaml").write_text("base: realistic\nfriction_scale: 2.0\nplant: {j_m: 80.0}\n")
+    (tmp_path / "colder.yaml").write_text("base: cold.yaml\nplant: {tc: 1200.0}\n")
+    preset = load_preset(str(tmp_path / "colder.yaml"))
+    assert (preset.friction_scale, preset.plant.j_m, preset.plant.tc, preset.plant.ts_pos) == (2.0, 80.0, 1200.0, 1500.0)
+    assert preset.name == "colder"
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    assert "loop" in error_of(load_preset, tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("base: realistic\nplant: {tc: oops}\n")
+    assert "expected a number" in error_of(load_preset, tmp_path / "c.yaml")

@@ -134,3 +134,14 @@ def test_rule5_the_command_filter_keeps_the_speed_command_smooth(tmp_path: Path)
 def test_lugre_ff_does_not_adapt(tmp_path: Path) -> None:
     _, signals = closed_loop(tmp_path, SINE, "lugre_ff")
     assert np.all(signals["ibac_theta_f"] == 1.0)
+
+
+@pytest.mark.parametrize("preset", ["robustness/friction-x2.yaml", "robustness/load-plus3k.yaml"])
+def test_ibac_and_adrc_stay_bounded_on_off_nominal_gears(tmp_path: Path, preset: str) -> None:
+    from bench.config import CAMPAIGNS_DIR
+
+    for controller, params in (("ibac", {"friction": str(CAMPAIGNS_DIR / "friction/identified-realistic.yaml")}), ("adrc", {})):
+        run, signals = closed_loop(tmp_path, SINE, controller, preset=str(CAMPAIGNS_DIR / preset), **params)
+        assert run["outcome"] == "pass", run
+        assert run["metrics"]["max_error_deg"] < 1.0
+        assert np.all(np.isfinite(signals["cmd_speed_rpm"]))

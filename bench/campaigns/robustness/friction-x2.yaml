@@ -1,0 +1,3 @@
+base: realistic
+description: friction x2 (cold oil)
+friction_scale: 2.0

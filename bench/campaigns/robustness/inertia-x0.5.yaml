@@ -1,0 +1,3 @@
+base: realistic
+description: rudder inertia x0.5
+plant: {j_m: 25.0}

@@ -1,0 +1,3 @@
+base: realistic
+description: rudder inertia x2
+plant: {j_m: 100.0}
