@@ -72,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     compare.add_argument("summary", type=Path)
     compare.add_argument("--metrics", default=None, help="comma-separated metric columns (default: the paper's)")
     compare.add_argument("--no-paper", action="store_true", help="leave out the paper's numbers and the averages")
+    compare.add_argument("--faults", action="store_true", help="the fault campaign's table instead")
     compare.set_defaults(func=cmd_compare)
 
     ident = sub.add_parser("identify", help="identify the LuGre friction of the station's gear; write a friction file")
@@ -277,10 +278,13 @@ def _replay_row(inbox: Inbox, head: list[float]) -> list[float]:
 def cmd_compare(args: argparse.Namespace) -> int:
     import json
 
-    from bench.compare import markdown
+    from bench.compare import fault_table, markdown
 
     if not args.summary.exists():
         raise BenchError(f"{args.summary}: no such summary file")
+    if args.faults:
+        print(fault_table(json.loads(args.summary.read_text(encoding="utf-8"))))
+        return EXIT_OK
     metrics = tuple(args.metrics.split(",")) if args.metrics else ("dead_zone_s", "stick_slip_s", "flat_top_s", "overshoot_pct",
                                                                    "iae_deg_s", "max_error_deg", "peak_power_w", "energy_j")
     print(markdown(json.loads(args.summary.read_text(encoding="utf-8")), metrics, not args.no_paper))

@@ -58,3 +58,24 @@ def markdown(summary: dict[str, Any], metrics: tuple[str, ...] | None = None, pa
         lines.append(f"| *paper: ibac* | *prototype* | *+{PAPER_AVERAGES['dynamic_improvement_pct']} %* | "
                      f"*+{PAPER_AVERAGES['power_reduction_pct']} %* |")
     return "\n".join(lines)
+
+
+def fault_table(summary: dict[str, Any]) -> str:
+    """The fault campaign's table: policy, what happened, end state, samples lost."""
+    lines = ["| test | fault | policy | detected | latency (periods) | trip reason | drive at the end | samples lost | met |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for run in summary["runs"]:
+        fault = run.get("fault") or {}
+        if not fault:
+            continue
+        expected = fault.get("expected") or {}
+        policy = expected.get("behaviour", "")
+        if policy == "trip":
+            policy = f"trip: {expected.get('reason') or 'any'} ≤ {expected.get('within_periods')}"
+        final = fault["drive_final_state"]
+        final = "unreachable (own watchdog brakes)" if final.startswith("unknown") else final
+        latency = fault["detection_latency_periods"]
+        lines.append(f"| {run['test']} | {fault['fault']} | {policy} | {'yes' if fault['fault_detected'] else 'no'} | "
+                     f"{latency if latency is not None else '–'} | {fault['trip_reason'] or '–'} | {final} | "
+                     f"{fault['samples_lost']} | {'yes' if fault.get('expectation_met') else 'NO'} |")
+    return "\n".join(lines)

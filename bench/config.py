@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from drivers.transport import BusConfig
 from drivers.yamlconfig import ConfigError, LocatedDict, build, config_path, load_yaml, ranged
+from plant_emulator.faults import Fault
 
 PACKAGE_DIR = Path(__file__).parent
 STATIONS_DIR = PACKAGE_DIR / "stations"
@@ -55,12 +56,15 @@ class SafetyConfig:
     torque_slew_nm_per_s: float = ranged(1.0e5, 1.0, 1.0e7, "torque command slew limit")
     stale_periods: int = ranged(3, 1, 1000, "an OnSync sensor missing longer than this many periods trips")
     cyclic_stale_factor: float = ranged(3.0, 1.5, 100.0, "a cyclic message older than this many cycle times trips")
+    power_meter_max_age_s: float = ranged(0.02, 0.001, 10.0, "the power meter is a measurement, not a control input: 20 ms")
     heartbeat_timeout_s: float = ranged(0.35, 0.05, 10.0, "a node heartbeat older than this trips")
     max_overruns: int = ranged(50, 0, 1_000_000, "more late periods than this within overrun_window_s trips")
     overrun_window_s: float = ranged(1.0, 0.01, 3600.0)
     enable_timeout_s: float = ranged(0.5, 0.01, 30.0, "CiA-402 enable sequence timeout")
     stop_timeout_s: float = ranged(1.0, 0.01, 30.0, "quick stop must reach standstill in this time")
     startup_timeout_s: float = ranged(2.0, 0.01, 60.0, "every node must answer SYNC within this after NMT start")
+    encoder_plausibility_deg: float = ranged(1.0, 0.0, 90.0, "angle change vs pump flow mismatch that trips (0 = off)")
+    plausibility_window_s: float = ranged(0.1, 0.005, 10.0)
 
     def __post_init__(self) -> None:
         if self.angle_trip_deg <= self.angle_command_limit_deg:
@@ -140,10 +144,21 @@ class ReferenceSpec:
 
 
 @dataclass(frozen=True)
+class FaultExpectation:
+    """What the bench must do about a test's faults: trip (for a reason, within a latency) or ride through."""
+
+    behaviour: Literal["trip", "ride_through"]
+    reason: str = ""
+    within_periods: int = ranged(1, 0, 1_000_000)
+
+
+@dataclass(frozen=True)
 class CampaignTest:
     name: str
     reference: ReferenceSpec
     duration_s: float = ranged(1.0, 0.01, 7200.0)
+    faults: tuple[Fault, ...] = ()  # injected by an in-process emulator, times from the test start
+    expect: FaultExpectation | None = None
 
 
 @dataclass(frozen=True)

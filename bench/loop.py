@@ -8,6 +8,7 @@ runs, and the drive's own watchdog covers the case where the bus itself is gone.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import enum
 import gc
@@ -117,6 +118,9 @@ class ControlLoop:
         self.period_s: float = clock.period_s  # type: ignore[attr-defined]
         self.config = rig.station.safety
         self.result = RunResult(ticks_expected=int(round(duration_s / self.period_s)))
+        window = max(1, int(round(self.config.plausibility_window_s / self.period_s)))
+        self._plausibility: collections.deque[tuple[float, float]] = collections.deque(maxlen=window + 1)
+        self._motor_angle = 0.0  # integral of the reported motor speed, rad
         self._t_run0 = 0.0  # bench time at which the test phase began
         self._tick = 0
         self._last_state: State | None = None
@@ -219,10 +223,13 @@ class ControlLoop:
         try:
             drive.goal = Goal.QUICK_STOP
             limit = int(math.ceil(self.config.stop_timeout_s / self.period_s))
-            stopped_ticks = 0
+            stopped_ticks = silent_ticks = 0
             for _ in range(limit):
                 now, _ = self._begin_period(check=False)
                 state = drive.state(now)
+                silent_ticks = silent_ticks + 1 if state is None else 0
+                if silent_ticks > self.config.stale_periods:
+                    break  # the drive cannot be reached: its own 20 ms watchdog faults it and brakes
                 if state is not None and not state.power_enabled:
                     drive.goal = Goal.DISABLED
                     stopped_ticks += 1
@@ -251,6 +258,8 @@ class ControlLoop:
         if overrun and check:
             trip = self.safety.note_overrun(now, self._tick)
             if trip is not None:
+                phase = Phase.RUN if self._t_run0 > 0 else Phase.ENABLE
+                self._record(now, phase, Setpoint(float("nan")), Command(), Flag.TRIPPED, True)  # the period is on disk too
                 raise _Tripped(trip)
         self.rig.cycle(now, self.wait_s())
         return now, overrun
@@ -269,6 +278,8 @@ class ControlLoop:
             pressure = rig.pressure.read(now)
             power = rig.power_meter.read(now)
         except StaleDataError as error:
+            phase = Phase.RUN if require_enabled else Phase.ENABLE
+            self._record(now, phase, Setpoint(float("nan")), Command(), Flag.TRIPPED, False)  # the period is on disk too
             raise _Tripped(Trip(_stale_reason(str(error)), str(error), now, self._tick)) from None
         self._note_state(status.state, now)
         if max(encoder.age_s, pressure.age_s, status.age_s) > 0.5 * self.period_s:
@@ -286,6 +297,8 @@ class ControlLoop:
             trip = self.safety.check_angle(encoder.angle_deg, now, self._tick)
             if trip is None and (problem := rig.heartbeat_problem(now, self.config.heartbeat_timeout_s)):
                 trip = Trip(f"heartbeat_{problem[0].lower()}", f"{problem[0]}: {problem[1]}", now, self._tick)
+            if trip is None and require_enabled:
+                trip = self._check_plausibility(encoder.angle_deg, status.velocity_rpm, now)
         meas = Measurement(
             t=now,
             angle_deg=encoder.angle_deg,
@@ -299,6 +312,24 @@ class ControlLoop:
             self._record(now, Phase.RUN if require_enabled else Phase.ENABLE, Setpoint(encoder.angle_deg), Command(), Flag.TRIPPED, False, meas)
             raise _Tripped(trip)
         return meas, flags
+
+    def _check_plausibility(self, angle_deg: float, motor_rpm: float, now: float) -> Trip | None:
+        """The angle must move as the pump flow says (within compression and leakage): a stuck
+        encoder whose counter still runs is otherwise indistinguishable from a stuck rudder."""
+        limit = self.config.encoder_plausibility_deg
+        if limit <= 0:
+            return None
+        self._motor_angle += motor_rpm * (2 * math.pi / 60) * self.period_s
+        self._plausibility.append((angle_deg, self._motor_angle))
+        if len(self._plausibility) < self._plausibility.maxlen:  # type: ignore[operator]
+            return None
+        angle0, motor0 = self._plausibility[0]
+        expected = math.degrees(self.rig.station.gear.ratio * (self._motor_angle - motor0))
+        moved = angle_deg - angle0
+        if abs(expected - moved) > limit:
+            return Trip("encoder_implausible", f"pump flow moved the rudder {expected:+.2f}° in "
+                        f"{self.config.plausibility_window_s:g} s, the encoder says {moved:+.2f}°", now, self._tick)
+        return None
 
     def _try_measure(self, now: float) -> Measurement | None:
         """The newest values without any judgement (startup and stop rows), or None if incomplete."""

@@ -7,7 +7,6 @@ never sits on the control path; the thread's exception is re-raised at close.
 """
 from __future__ import annotations
 
-import csv
 import io
 import subprocess
 import sys
@@ -58,14 +57,14 @@ def _fmt(value: float | int) -> str:
 def read_signals(path: Path) -> dict[str, np.ndarray]:
     """Read a signals.csv (also a truncated one from a killed run) into column arrays."""
     text = path.read_text(encoding="utf-8")
-    lines = text.splitlines()
     if text and not text.endswith("\n"):
-        lines = lines[:-1]  # a partial last line from a kill mid-write
-    reader = csv.reader(io.StringIO("\n".join(lines)))
-    header = next(reader)
-    rows = [row for row in reader if len(row) == len(header)]
-    data = np.array(rows, dtype=float) if rows else np.zeros((0, len(header)))
-    return {name: data[:, i] for i, name in enumerate(header)}
+        text = text[: text.rfind("\n") + 1]  # a partial last line from a kill mid-write
+    header, _, body = text.partition("\n")
+    names = header.split(",")
+    if not body.strip():
+        return {name: np.zeros(0) for name in names}
+    data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(names)}
 
 
 class TraceRecorder:

@@ -66,7 +66,7 @@ class Rig:
         self.drive = ServoDrive(self.inbox, self.outbox, on_sync_age)
         self.encoder = Encoder(self.inbox, on_sync_age)
         self.pressure = PressureSensor(self.inbox, on_sync_age)
-        self.power_meter = PowerMeter(self.inbox, cyclic_age("PMETER_POWER"))
+        self.power_meter = PowerMeter(self.inbox, max(safety.power_meter_max_age_s, cyclic_age("PMETER_POWER")))
         self._own_ids = codec.ids_sent_by(BENCH)
         self._on_sync_ids = frozenset(
             spec.frame_id for spec in codec.messages if spec.send_type == "OnSync" and BENCH in spec.receivers

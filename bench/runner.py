@@ -24,13 +24,14 @@ from typing import Any
 
 from bench import controllers, metrics, references
 from bench.clock import RealtimeClock, SimClock
-from bench.config import CampaignConfig, ControllerSpec, StationConfig, CampaignTest, resolve_preset
+from bench.config import CampaignConfig, CampaignTest, ControllerSpec, StationConfig, resolve_preset
 from bench.controllers.base import ControllerContext
 from bench.loop import BASE_COLUMNS, ControlLoop, Outcome, Phase, RunResult, StopRequest
 from bench.recorder import SignalRecorder, TraceConverter, TraceRecorder, read_signals
 from bench.rig import Rig
 from bench.safety import SafetyLayer
 from bench.station import Connection, connect, make_codec
+from bench.errors import BenchError
 from drivers.errors import DeviceError
 from plant_emulator.emulator import EMU_SELECT_PRESET, EMU_DONE
 from plant_emulator.params import Preset, load_preset
@@ -51,6 +52,7 @@ class RunRecord:
     limits: list[dict[str, Any]] = field(default_factory=list)
     trip: dict[str, Any] | None = None
     error: str | None = None
+    fault: dict[str, Any] | None = None  # fault tests: fault, fault_detected, detection_latency_periods, ...
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -162,9 +164,15 @@ def run_one(
             return max(0.0, clock.deadline_remaining() - 0.2 * station.period_s)
         return station.response_timeout_s
 
-    on_tick = None
-    if live is not None:
-        def on_tick(phase: Phase, t: float, row: Any) -> None:
+    if test.faults and connection.emulator is None:
+        raise BenchError(f"test {test.name}: campaign faults need emulator: in_process (use plant-emulator --fault for an external one)")
+    armed = {"done": not test.faults}
+
+    def on_tick(phase: Phase, t: float, row: Any) -> None:
+        if not armed["done"] and phase is Phase.RUN and connection.emulator is not None:
+            connection.emulator.arm_faults(test.faults, offset_s=connection.emulator.now() - t)
+            armed["done"] = True
+        if live is not None:
             live(test=test.name, controller=spec.name, preset=preset.name, phase=phase, t=t, row=row)
 
     loop = ControlLoop(rig, clock, SafetyLayer(station.safety, station.period_s), controller, reference,
@@ -190,7 +198,13 @@ def run_one(
             limits.append({"metric": limit.metric, "min": limit.min, "max": limit.max, "value": value, "passed": passed})
             if not passed and outcome is Outcome.PASS:
                 outcome = Outcome.FAIL
+    fault_report = _fault_report(test, result, int(run_rows.sum()), station.period_s)
+    if test.expect is not None and outcome in (Outcome.PASS, Outcome.TRIP, Outcome.FAIL):
+        outcome = Outcome.PASS if fault_report["expectation_met"] else Outcome.FAIL
     meta.update(_result_meta(result, rig, loop, outcome, len(signals["t_s"]), int(run_rows.sum())))
+    meta.update(fault_report)
+    if connection.emulator is not None and connection.emulator.injector is not None:
+        meta["faults_injected"] = connection.emulator.injector.injected
     _write_json(run_dir / "meta.json", meta)
     return RunRecord(
         test=test.name,
@@ -204,7 +218,38 @@ def run_one(
         limits=limits,
         trip=result.trip.as_dict() if result.trip else None,
         error=result.error,
+        fault=fault_report or None,
     )
+
+
+def _fault_report(test: CampaignTest, result: RunResult, run_rows: int, period_s: float) -> dict[str, Any]:
+    """The fault campaign's figures for one run (empty for runs without faults)."""
+    if not test.faults:
+        return {}
+    start = min(f.at_s for f in test.faults)
+    trip = result.trip
+    detected = trip is not None and trip.test_time_s is not None and trip.test_time_s >= start - 1e-9
+    latency = round((trip.test_time_s - start) / period_s) if detected and trip and trip.test_time_s is not None else None
+    expected_rows = result.ticks_run + (1 if trip is not None and trip.test_time_s is not None else 0)
+    report: dict[str, Any] = {
+        "fault": "+".join(f.kind for f in test.faults),
+        "fault_detected": detected,
+        "detection_latency_periods": latency,
+        "trip_reason": trip.reason if trip else None,
+        "drive_final_state": result.drive_final_state,
+        "samples_lost": max(0, expected_rows - run_rows),
+        "expected": dataclasses.asdict(test.expect) if test.expect else None,
+    }
+    if test.expect is not None:
+        expect = test.expect
+        if expect.behaviour == "trip":
+            met = detected and latency is not None and latency <= expect.within_periods and (
+                not expect.reason or (trip is not None and trip.reason == expect.reason))
+            met = met and not result.drive_final_state.startswith(("OPERATION_ENABLED", "QUICK_STOP"))
+        else:
+            met = result.outcome is Outcome.PASS
+        report["expectation_met"] = bool(met and report["samples_lost"] == 0)
+    return report
 
 
 def baseline_name(campaign: CampaignConfig) -> str | None:

@@ -13,6 +13,7 @@ from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
 from drivers.yamlconfig import ConfigError
 from plant_emulator.emulator import Emulator
+from plant_emulator.faults import parse_fault
 from plant_emulator.params import load_preset, parameter_docs, shipped_presets
 
 
@@ -31,6 +32,9 @@ def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
     parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID", help="CANopen node ID, e.g. DRIVE=5")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     parser.add_argument("--state-file", type=Path, default=None, help="write the final drive state as JSON here on exit")
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                        help="inject a fault: kind[:at_s[:duration_s]][,key=value...], e.g. drop:2.0:0.5,message=ENCODER_ANGLE "
+                             "(times from the first SYNC); repeatable")
     parser.add_argument("--list-params", action="store_true", help="list the plant parameters a preset may set, and exit")
     return parser
 
@@ -53,6 +57,7 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
         return 0
     try:
         node_ids = dict(_parse_node_id(item) for item in args.node_id)
+        faults = [parse_fault(item) for item in args.fault]
         preset = load_preset(args.preset)
         codec = Codec(node_ids=node_ids)
         options = {"port": args.port} if args.port is not None else {}
@@ -62,6 +67,8 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
         print(f"plant-emulator: {error}", file=sys.stderr)
         return 2
     emulator = Emulator(bus, preset, clock=args.clock, sync_period_s=args.sync_period, codec=codec)
+    if faults:
+        emulator.arm_faults(faults)
     stop_at = time.monotonic() + args.duration if args.duration else None
     stopping = {"flag": False}
 

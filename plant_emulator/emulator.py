@@ -12,6 +12,7 @@ bad CRC, DLC or counter is counted and dropped, so it never reaches the drive.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import zlib
@@ -25,6 +26,7 @@ import numpy as np
 from drivers.channel import Inbox, Outbox
 from drivers.cia402 import State
 from drivers.protocol import Codec, MessageSpec, heartbeat_name
+from plant_emulator.faults import Fault, FaultInjector
 from plant_emulator.nodes import DriveNode, EncoderNode, NmtSlave, PowerMeterNode, PressureNode
 from plant_emulator.params import Preset, load_preset, shipped_presets
 from plant_emulator.plant import Plant
@@ -92,6 +94,14 @@ class Emulator:
         self.syncs = 0
         self.transmit: Callable[[can.Message], None] = self.bus.send
         self._t0_wall: float | None = None
+        self.injector: FaultInjector | None = None
+
+    def arm_faults(self, faults: Iterable[Fault], offset_s: float = 0.0) -> FaultInjector:
+        """Inject ``faults`` with their times counted from ``offset_s`` of emulator time."""
+        shifted = tuple(dataclasses.replace(f, at_s=f.at_s + offset_s) for f in faults)
+        self.injector = FaultInjector(shifted, self)
+        self.transmit = self.injector.transmit
+        return self.injector
 
     def _build(self, preset: Preset) -> None:
         self.preset = preset
@@ -107,6 +117,7 @@ class Emulator:
                                      rng=np.random.default_rng(seed + 2))
         self.nodes: tuple[NmtSlave, ...] = (self.drive, self.encoder, self.pmeter, self.pressure)
         self._heartbeats = {node.name: heartbeat_name(self.codec, node.name) for node in self.nodes}
+        self.plant_defaults = self.plant.u.copy()  # what plant faults restore when they end
         self._sync_frames = self._frames_of_type("OnSync")
         self._cyclic = [
             _Cyclic(spec, self._node_of(spec), 0.0)
@@ -141,8 +152,14 @@ class Emulator:
         """Lock-step: move the plant by ``dt``, supervise the drive, send what falls due."""
         self.plant.advance(dt)
         now = self.plant.time
+        self._tick_faults(now, dt)
         self.drive.supervise(self.plant, now)
         self._send_due(now)
+
+    def _tick_faults(self, now: float, dt: float) -> None:
+        if self.injector is not None:
+            self.injector.apply(now)
+            self.injector.flood(now, dt)
 
     # ---- frames in -----------------------------------------------------------------------------
     def handle(self, msg: can.Message) -> None:
@@ -206,6 +223,7 @@ class Emulator:
         self.syncs += 1
         if self.clock == "sync":
             self.plant.advance(self.sync_period_s)
+            self._tick_faults(self.plant.time, self.sync_period_s)
             self.drive.supervise(self.plant, self.plant.time)
             self._send_due(self.plant.time)
         now = self.now()
@@ -220,7 +238,7 @@ class Emulator:
                 self.outboxes[node.name].reset_counters()
                 if node is self.pmeter:
                     self.pmeter.energy_offset_j = self.plant.energy_j
-        self._send_boot_ups(self.now())
+        self.announce_boot_ups(self.now())
 
     # ---- frames out ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -229,9 +247,10 @@ class Emulator:
         now = self.now()
         for cyclic in self._cyclic:
             cyclic.next_due = now
-        self._send_boot_ups(now)
+        self.announce_boot_ups(now)
 
-    def _send_boot_ups(self, now: float) -> None:
+    def announce_boot_ups(self, now: float) -> None:
+        """Send the boot-up heartbeat of every node that (re)booted."""
         for node in self.nodes:
             if node.boot_pending:
                 self.transmit(self.codec.encode(self._heartbeats[node.name], {"NmtState": 0}, timestamp=now))
@@ -251,7 +270,10 @@ class Emulator:
                 self._send(cyclic.spec, cyclic.node, now)
 
     def _send(self, spec: MessageSpec, node: NmtSlave, now: float) -> None:
-        self.transmit(self.outboxes[node.name].frame(spec.name, self._values[spec.name](), timestamp=now))
+        values = self._values[spec.name]()
+        if self.injector is not None:
+            values = self.injector.values(spec.name, values)
+        self.transmit(self.outboxes[node.name].frame(spec.name, values, timestamp=now))
 
     def _frames_of_type(self, send_type: str) -> tuple[MessageSpec, ...]:
         return tuple(
@@ -291,6 +313,7 @@ class Emulator:
                     self.handle(msg)
             self.plant.advance_to(deadline - self._t0_wall)
             now = self.now()
+            self._tick_faults(now, REALTIME_TICK_S)
             self.drive.supervise(self.plant, now)
             self._send_due(now)
             deadline += REALTIME_TICK_S

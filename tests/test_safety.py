@@ -121,7 +121,7 @@ def test_power_meter_silent_trips(tmp_path: Path) -> None:
     def silence(emulator: Emulator) -> None:
         drop(emulator, "PMETER_POWER")
     record, emulator, meta = run_with_fault(tmp_path, silence)
-    assert_tripped(record, emulator, meta, "stale_power_meter", 5)
+    assert_tripped(record, emulator, meta, "stale_power_meter", 22)  # a measurement, not a control input: 20 ms
 
 
 class SlowPid(PidController):

@@ -1,0 +1,149 @@
+# Every fault the emulator can inject, one test each, with the policy the bench must follow:
+# trip (for a reason, within a latency in control periods) or ride through (the test still passes).
+# Faults start 0.5 s into the test. `bench run faults` exits 0 when every expectation holds.
+name: faults
+description: Fault injection - detection, latency, safe end state, nothing lost
+presets: [realistic]
+tests:
+  - name: encoder_frame_lost
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drop, message: ENCODER_ANGLE, count: 1, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: encoder_frames_missing
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drop, message: ENCODER_ANGLE, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_encoder, within_periods: 4}
+  - name: bus_drop_5pct
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drop, share: 0.05, duration_s: 1.0, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: encoder_delayed_2ms
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: delay, message: ENCODER_ANGLE, delay_s: 0.002, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: bus_duplicates
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: duplicate, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: encoder_reordered
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: reorder, message: ENCODER_ANGLE, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: encoder_bad_crc
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: corrupt_crc, message: ENCODER_ANGLE, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_encoder, within_periods: 4}
+  - name: pressure_wrong_dlc
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: wrong_dlc, message: PRESSURE, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_pressure, within_periods: 4}
+  - name: encoder_counter_frozen
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: freeze_counter, message: ENCODER_ANGLE, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_encoder, within_periods: 4}
+  - name: bus_flood_30pct
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: flood, value: 0.3, duration_s: 1.0, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: encoder_stuck
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: encoder_stuck, at_s: 0.5}]
+    expect: {behaviour: trip, reason: encoder_implausible, within_periods: 800}
+  - name: encoder_silent
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: encoder_silent, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_encoder, within_periods: 4}
+  - name: encoder_status_error
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: encoder_error, at_s: 0.5}]
+    expect: {behaviour: trip, reason: encoder_error, within_periods: 1}
+  - name: encoder_bias_step
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: encoder_bias, value: 1.0, at_s: 0.5}]
+    expect: {behaviour: trip, reason: encoder_implausible, within_periods: 4}
+  - name: encoder_noise_step
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: encoder_noise, value: 0.02, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: pressure_out_of_range
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: pressure_out_of_range, value: 650.0, at_s: 0.5}]
+    expect: {behaviour: trip, reason: pressure_error, within_periods: 1}
+  - name: power_meter_silent
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: pmeter_silent, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_power_meter, within_periods: 22}
+  - name: drive_overcurrent
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drive_fault, code: 0x2310, at_s: 0.5}]
+    expect: {behaviour: trip, reason: drive_fault, within_periods: 2}
+  - name: drive_overvoltage
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drive_fault, code: 0x3210, at_s: 0.5}]
+    expect: {behaviour: trip, reason: drive_fault, within_periods: 2}
+  - name: drive_overtemperature
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drive_fault, code: 0x4310, at_s: 0.5}]
+    expect: {behaviour: trip, reason: drive_fault, within_periods: 2}
+  - name: drive_torque_derating
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: torque_derating, value: 0.5, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: drive_heartbeat_lost
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: heartbeat_lost, at_s: 0.5}]
+    expect: {behaviour: trip, reason: heartbeat_drive, within_periods: 460}
+  - name: drive_reboot
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: drive_reboot, at_s: 0.5}]
+    expect: {behaviour: trip, reason: heartbeat_drive, within_periods: 4}
+  - name: plant_cold_oil
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: friction_x2, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: plant_load_step
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: load_step, value: 5000.0, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: plant_leakage_x10
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: leakage_x10, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: plant_air_in_oil
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: air_in_oil, at_s: 0.5}]
+    expect: {behaviour: ride_through}
+  - name: emulator_killed
+    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}
+    duration_s: 2.0
+    faults: [{kind: emulator_silent, at_s: 0.5}]
+    expect: {behaviour: trip, reason: stale_drive, within_periods: 4}
+controllers:
+  - {name: pid, type: pid}
