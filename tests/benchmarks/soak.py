@@ -44,7 +44,7 @@ def rss_mib() -> float:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--minutes", type=float, default=10.0)
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (this VM holds 500 Hz over udp_multicast)")
     args = parser.parse_args()
     seconds = args.minutes * 60
     rng = random.Random(2026)
@@ -62,7 +62,7 @@ def main() -> None:
         station = work / "soak.yaml"
         station.write_text(f"name: soak\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {port}}}}}\n"
                            f"period_s: {1 / args.rate}\nclock: realtime\nemulator: external\n"
-                           "safety: {stale_periods: 20, max_overruns: 1000000, heartbeat_timeout_s: 1.0}\n")
+                           "safety: {stale_periods: 20, max_overruns: 1000000, heartbeat_timeout_s: 1.0, power_meter_max_age_s: 0.2}\n")
         campaign = CampaignConfig(name="soak", tests=(CampaignTest("sine", ReferenceSpec(type="sine", amplitude_deg=5.0,
                                   frequency_hz=0.2), seconds),), controllers=(ControllerSpec("pid", "pid", {}),))
         memory: list[tuple[float, float]] = []
