@@ -1,12 +1,13 @@
 # rudder-bench: the two commands a new user needs, and a few more.
 #   make demo   install into .venv and run the paper campaign on the embedded emulator
 #   make test   install into .venv and run the whole test suite (what .ci/run calls)
+#   make faults / make robustness   the fault campaign / the robustness sweep, each with its summary.md
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-vcan bench-perf clean
+.PHONY: demo test faults robustness bench-perf clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +17,12 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/bench run paper --out runs/demo-paper
+
+faults: $(STAMP)
+	$(BIN)/bench run faults --out runs/faults
+
+robustness: $(STAMP)
+	$(BIN)/bench run robustness --out runs/robustness
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not vcan"

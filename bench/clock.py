@@ -10,6 +10,37 @@ import ctypes
 import sys
 import time
 
+import numpy as np
+
+
+class LatenessStats:
+    """Lateness of the periods in fixed memory: 10 µs bins up to 100 ms, an overflow bin, the maximum.
+
+    A list of every period's lateness grew by ≈1 MiB a minute at 500 Hz (found by the soak).
+    """
+
+    BIN_S = 1e-5
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.count = 0
+        self.max_s = 0.0
+
+    def add(self, late_s: float) -> None:
+        self.counts[min(int(max(late_s, 0.0) / self.BIN_S), self.BINS)] += 1
+        self.count += 1
+        if late_s > self.max_s:
+            self.max_s = late_s
+
+    def percentile(self, q: float) -> float | None:
+        """The q-th percentile, to the bin (10 µs); None before the first period."""
+        if not self.count:
+            return None
+        rank = int(np.ceil(q / 100 * self.count))
+        index = int(np.searchsorted(np.cumsum(self.counts), max(rank, 1)))
+        return index * self.BIN_S if index < self.BINS else self.max_s
+
 
 class SimClock:
     """Time is the tick count times the period: runs are repeatable and as fast as the peers answer."""
@@ -20,7 +51,7 @@ class SimClock:
         self.period_s = period_s
         self.ticks = 0
         self.overruns = 0
-        self.lateness_s: list[float] = []
+        self.lateness = LatenessStats()  # stays empty: simulated time is never late
 
     def start(self) -> None:
         self.ticks = 0
@@ -44,7 +75,7 @@ class RealtimeClock:
         self.overruns = 0
         self._t0 = 0.0
         self._deadline = 0.0
-        self.lateness_s: list[float] = []
+        self.lateness = LatenessStats()
         _tighten_timer_slack()
 
     def start(self) -> None:
@@ -62,7 +93,7 @@ class RealtimeClock:
             pass
         now = time.perf_counter()
         late = now - self._deadline
-        self.lateness_s.append(late)
+        self.lateness.add(late)
         overrun = late > self.period_s
         if overrun:
             self.overruns += 1

@@ -121,7 +121,18 @@ def run_campaign(
         "comparison": comparison(records, baseline_name(campaign)),
     }
     _write_json(out / "summary.json", summary)
+    (out / "summary.md").write_text(summary_markdown(summary), encoding="utf-8")
     return summary
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    """The campaign's results (and, for fault runs, the fault table) as Markdown: what the README shows."""
+    from bench.compare import fault_table, markdown
+
+    text = f"# {summary['campaign']}\n\n" + markdown(summary) + "\n"
+    if any(run.get("fault") for run in summary["runs"]):
+        text += "\n## Faults\n\n" + fault_table(summary) + "\n"
+    return text
 
 
 def run_one(
@@ -327,7 +338,7 @@ def _meta(campaign: CampaignConfig, station: StationConfig, connection: Connecti
 
 
 def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcome, rows: int, run_rows: int) -> dict[str, Any]:
-    lateness = getattr(loop.clock, "lateness_s", [])
+    lateness = loop.clock.lateness  # type: ignore[attr-defined]
     return {
         "outcome": outcome.value,
         "end_time": _now_iso(),
@@ -344,20 +355,13 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "sim_time_s": result.sim_time_s,
         "wall_time_s": result.wall_time_s,
         "overruns": result.overruns,
-        "lateness_p50_s": _percentile(lateness, 50),
-        "lateness_p99_s": _percentile(lateness, 99),
-        "lateness_max_s": max(lateness) if lateness else None,
+        "lateness_p50_s": lateness.percentile(50),
+        "lateness_p99_s": lateness.percentile(99),
+        "lateness_max_s": lateness.max_s if lateness.count else None,
         "rx": rig.inbox.stats.as_dict(),
         "sync_response_timeouts": rig.sync_response_timeouts,
         "safety_interventions": loop.safety.counts,
     }
-
-
-def _percentile(values: list[float], q: float) -> float | None:
-    if not values:
-        return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(math.ceil(q / 100 * len(ordered))) - 1)]
 
 
 def _sha256(path: Path) -> str:

@@ -67,9 +67,9 @@ def bare_clock(period_s: float, seconds: float) -> str:
     clock.start()
     for _ in range(int(seconds / period_s)):
         clock.tick()
-    lateness = sorted(clock.lateness_s)
-    p = lambda q: lateness[min(len(lateness) - 1, int(q / 100 * len(lateness)))] * 1e6  # noqa: E731
-    return f"p50 {p(50):6.0f} µs, p99 {p(99):6.0f} µs, max {lateness[-1] * 1e6:7.0f} µs; overruns {clock.overruns} of {len(lateness)}"
+    stats = clock.lateness
+    return (f"p50 {stats.percentile(50) * 1e6:6.0f} µs, p99 {stats.percentile(99) * 1e6:6.0f} µs, max {stats.max_s * 1e6:7.0f} µs; "
+            f"overruns {clock.overruns} of {stats.count}")
 
 
 def campaign_speed(work: Path) -> None:
