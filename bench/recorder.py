@@ -8,6 +8,7 @@ never sits on the control path; the thread's exception is re-raised at close.
 from __future__ import annotations
 
 import io
+import os
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -29,9 +30,10 @@ class SignalRecorder:
         self._file.flush()
         self._rows: list[str] = []
         self.rows_written = 0
+        self._format = ",".join(["%.10g"] * len(self.columns))  # one format for the row: ≈3 µs instead of ≈10
 
     def append(self, row: Sequence[float | int]) -> None:
-        self._rows.append(",".join(_fmt(v) for v in row))
+        self._rows.append(self._format % tuple(row))
         if len(self._rows) >= self.block_rows:
             self.flush()
 
@@ -46,12 +48,6 @@ class SignalRecorder:
         if not self._file.closed:
             self.flush()
             self._file.close()
-
-
-def _fmt(value: float | int) -> str:
-    if isinstance(value, int):
-        return str(value)
-    return format(value, ".10g")
 
 
 def read_signals(path: Path) -> dict[str, np.ndarray]:
@@ -111,34 +107,67 @@ class TraceRecorder:
 
 
 class TraceConverter:
-    """Turns finished ``can.log`` files into ASC/BLF in a child process, parallel to the next run.
+    """Turns finished ``can.log`` files into ASC/BLF in one worker process, off the control loop.
 
-    The child (``python -m bench.recorder SRC DST``) converts with python-can's LogReader and
-    ASCWriter/BLFWriter; a process, not a thread, keeps the work off the control loop's GIL.
-    :meth:`wait` raises if any conversion failed, with the child's message.
+    The worker (``python -m bench.recorder --worker``, at low priority, started on the first job)
+    reads ``SRC<TAB>DST`` lines and converts with python-can's LogReader and ASCWriter/BLFWriter; one
+    process for the whole campaign, so the start-up (≈0.4 s with python-can) is paid once. In
+    lock-step campaigns it converts while the next runs go on; with a real-time clock every
+    conversion waits for the end of the campaign (``defer``): a busy second core makes the loop and a
+    real-time emulator miss periods (found by the soak). :meth:`wait` raises on any failure.
     """
 
-    def __init__(self) -> None:
-        self._jobs: list[tuple[Path, subprocess.Popen[bytes]]] = []
+    def __init__(self, defer: bool = False) -> None:
+        self.defer = defer
+        self._pending: list[TraceRecorder] = []
+        self._worker: subprocess.Popen[str] | None = None
+        self._submitted = 0
 
     def submit(self, trace: TraceRecorder) -> None:
         if trace.converted_path is None:
             return
-        command = [sys.executable, "-m", "bench.recorder", str(trace.log_path), str(trace.converted_path)]
-        self._jobs.append((trace.converted_path, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)))
+        if self.defer:
+            self._pending.append(trace)
+        else:
+            self._send(trace)
+
+    def _send(self, trace: TraceRecorder) -> None:
+        if self._worker is None:
+            self._worker = subprocess.Popen([sys.executable, "-m", "bench.recorder", "--worker"], stdin=subprocess.PIPE,
+                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                            preexec_fn=_low_priority)
+        assert self._worker.stdin is not None
+        self._worker.stdin.write(f"{trace.log_path}\t{trace.converted_path}\n")
+        self._worker.stdin.flush()
+        self._submitted += 1
 
     def wait(self) -> int:
-        """Wait for every conversion; return the number of files written."""
-        failures = []
-        for path, job in self._jobs:
-            _, stderr = job.communicate()
-            if job.returncode != 0:
-                failures.append(f"{path}: {stderr.decode(errors='replace').strip().splitlines()[-1:] or 'failed'}")
-        done = len(self._jobs)
-        self._jobs = []
-        if failures:
-            raise RuntimeError("converting the raw trace failed: " + "; ".join(failures))
+        """Convert what was deferred, wait for the worker; return the number of files written."""
+        for trace in self._pending:
+            self._send(trace)
+        self._pending = []
+        if self._worker is None:
+            return 0
+        stdout, stderr = self._worker.communicate()
+        done = stdout.count("ok\n")
+        failed = self._worker.returncode != 0 or done != self._submitted
+        self._worker, submitted, self._submitted = None, self._submitted, 0
+        if failed:
+            last = (stderr.strip().splitlines() or ["no message"])[-1]
+            raise RuntimeError(f"converting the raw trace failed ({done} of {submitted} done): {last}")
         return done
+
+
+def _low_priority() -> None:
+    os.nice(10)
+
+
+def _worker() -> None:
+    """The TraceConverter's child: one ``SRC<TAB>DST`` job a line on stdin, ``ok`` a line on stdout."""
+    for line in sys.stdin:
+        source, target = line.rstrip("\n").split("\t")
+        convert_log(Path(source), Path(target))
+        print("ok", flush=True)
 
 
 def candump_line(msg: can.Message, channel: str) -> str:
@@ -165,7 +194,10 @@ def convert_log(source: Path, target: Path) -> int:
     return count
 
 
-if __name__ == "__main__":  # python -m bench.recorder SRC DST: the TraceConverter's child
-    if len(sys.argv) != 3:
+if __name__ == "__main__":  # the TraceConverter's worker, or one conversion by hand
+    if sys.argv[1:] == ["--worker"]:
+        _worker()
+    elif len(sys.argv) == 3:
+        convert_log(Path(sys.argv[1]), Path(sys.argv[2]))
+    else:
         raise SystemExit("usage: python -m bench.recorder SRC.log DST.asc|DST.blf")
-    convert_log(Path(sys.argv[1]), Path(sys.argv[2]))

@@ -72,7 +72,7 @@ def run_campaign(
     live: Callable[..., None] | None = None,
 ) -> dict[str, Any]:
     """Run everything and write ``summary.json``; return the summary."""
-    converter = TraceConverter()
+    converter = TraceConverter(defer=station.clock == "realtime")
     stop = stop or StopRequest()
     progress = progress or (lambda text: None)
     out.mkdir(parents=True, exist_ok=True)

@@ -4,13 +4,14 @@ Never reads ``~/.canrc``, ``can.ini`` or ``CAN_*`` variables: what the station f
 """
 from __future__ import annotations
 
+import queue
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import time
-
 import can
+from can.interfaces import virtual
 from can.interfaces.virtual import VirtualBus
 
 from drivers.errors import TransportError
@@ -61,8 +62,28 @@ class LockstepVirtualBus(VirtualBus):
     VirtualBus deep-copies every frame for every receiver (≈5.5 µs of its ≈7 µs send), which was
     40 % of a lock-step control period with the emulator in process. Senders here never touch a
     frame after sending it, so each receiver gets its own Message (own timestamp, channel and
-    direction) around the same payload. Same channel registry: plain VirtualBus peers interoperate.
+    direction) around the same payload. Its receive queue is a SimpleQueue and ``recv`` skips the
+    generic bookkeeping when no filters are set. Same channel registry: plain VirtualBus peers
+    interoperate (they put into and take from the same kind of queues).
     """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # a C-implemented queue with the same put/get signature: plain VirtualBus peers still put into it
+        fast: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        with virtual.channels_lock:
+            self.channel[self.channel.index(self.queue)] = fast  # type: ignore[call-overload]
+        self.queue = fast  # type: ignore[assignment]
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """As BusABC.recv; without filters, straight from the queue (the lock-step link polls a lot)."""
+        if self._filters is not None:
+            return super().recv(timeout)
+        self._check_if_open()
+        try:
+            return self.queue.get_nowait() if not timeout else self.queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
