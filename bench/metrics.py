@@ -36,8 +36,6 @@ METRIC_NAMES: Final = (
     "energy_j",
     "peak_mech_power_w",
 )
-#: Metrics where smaller is better (used for improvements over the baseline).
-SMALLER_IS_BETTER: Final = frozenset(METRIC_NAMES)
 
 
 def rudder_speed(t: np.ndarray, angle: np.ndarray, window_s: float = SPEED_WINDOW_S) -> np.ndarray:

@@ -82,10 +82,6 @@ class TraceRecorder:
         self._block = block_frames
         self.frames = 0
 
-    @property
-    def paths(self) -> list[Path]:
-        return [self.log_path] + ([self.converted_path] if self.converted_path else [])
-
     def __call__(self, msg: can.Message) -> None:
         self._lines.append(candump_line(msg, self.channel))
         if len(self._lines) >= self._block:

@@ -54,16 +54,6 @@ def peak_abs(reference: Reference, duration_s: float, dt: float = 1e-3) -> float
     return max(abs(reference(k * dt)[0]) for k in range(int(duration_s / dt) + 1))
 
 
-def command_time(reference: Reference, duration_s: float, dt: float = 1e-3) -> float | None:
-    """First time the reference leaves its initial value (the 'command' of a dead-zone metric)."""
-    r0 = reference(0.0)[0]
-    for k in range(int(duration_s / dt) + 1):
-        t = k * dt
-        if abs(reference(t)[0] - r0) > 1e-9 or abs(reference(t)[1]) > 1e-9:
-            return t
-    return None
-
-
 def _step(initial: float, amplitude: float, at: float) -> Reference:
     def reference(t: float) -> tuple[float, float, float]:
         return (initial + amplitude if t >= at - 1e-12 else initial, 0.0, 0.0)

@@ -19,10 +19,8 @@ CW_SWITCH_ON: Final = 0x0007
 CW_ENABLE_OPERATION: Final = 0x000F
 CW_FAULT_RESET: Final = 0x0080
 
-SW_TARGET_REACHED: Final = 1 << 10
 SW_INTERNAL_LIMIT: Final = 1 << 11
 SW_REMOTE: Final = 1 << 9
-SW_WARNING: Final = 1 << 7
 
 
 class State(enum.Enum):

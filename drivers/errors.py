@@ -27,13 +27,5 @@ class StaleDataError(DeviceError):
     """The newest value of a sensor is older than its allowed age (or never arrived)."""
 
 
-class DeviceFaultError(DeviceError):
-    """The drive reports a fault; ``error_code`` is the CiA-301/402 code."""
-
-    def __init__(self, message: str, error_code: int) -> None:
-        super().__init__(message)
-        self.error_code = error_code
-
-
 class TransportError(DeviceError, OSError):
     """The CAN interface could not be opened or used."""

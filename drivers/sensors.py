@@ -11,8 +11,6 @@ from dataclasses import dataclass
 from drivers.channel import Inbox
 from drivers.errors import StaleDataError
 
-BAR_TO_PA = 1e5
-
 
 @dataclass(frozen=True, slots=True)
 class EncoderReading:
@@ -36,11 +34,6 @@ class PressureReading:
     p2_bar: float
     ok: bool
     age_s: float
-
-    @property
-    def load_pa(self) -> float:
-        """Load pressure p1 - p2 in Pa."""
-        return (self.p1_bar - self.p2_bar) * BAR_TO_PA
 
 
 class Encoder:

@@ -34,10 +34,6 @@ class DriveStatus:
     def fault(self) -> bool:
         return self.state.faulted
 
-    @property
-    def enabled(self) -> bool:
-        return self.state is State.OPERATION_ENABLED
-
 
 class ServoDrive:
     """The bench side of the servo drive.
@@ -55,7 +51,6 @@ class ServoDrive:
         self.max_age_s = max_age_s
         self.goal = Goal.DISABLED
         self._reset_phase = False
-        self.last_controlword = cia402.CW_DISABLE_VOLTAGE
         self._cached: tuple[object, float, DriveStatus] | None = None  # (sample, now, status): one decode per period
 
     def status(self, now: float) -> DriveStatus:
@@ -111,7 +106,6 @@ class ServoDrive:
             controlword = cia402.next_controlword(state, self.goal, self._reset_phase)
         if not (self.goal is Goal.ENABLED and state is State.OPERATION_ENABLED):
             velocity_rpm = torque_nm = 0.0
-        self.last_controlword = controlword
         return self.outbox.send(
             self.COMMAND,
             {

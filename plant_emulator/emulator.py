@@ -286,10 +286,6 @@ class Emulator:
                 return node
         raise KeyError(spec.name)
 
-    @property
-    def own_ids(self) -> frozenset[int]:
-        return self._own_ids
-
     # ---- serving ---------------------------------------------------------------------------------
     def serve(self, stop: Callable[[], bool], poll: bool = False) -> None:
         """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, 1 ms ticks in ``realtime``.

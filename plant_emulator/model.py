@@ -40,7 +40,6 @@ PARAM_NAMES: Final = (
     D_M, J_M, B_M, G_SPR, TH_STOP, K_STOP, C_STOP,
     TC, TS_POS, TS_NEG, WS, SIGMA0, SIGMA1, SIGMA2, WD,
 ) = range(len(PARAM_NAMES))
-N_PARAMS: Final = len(PARAM_NAMES)
 
 # ---- state vector ------------------------------------------------------------------------------
 STATE_NAMES: Final = (

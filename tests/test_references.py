@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from bench.config import ReferenceSpec
-from bench.references import command_time, make, peak_abs
+from bench.references import make, peak_abs
 
 
 @pytest.mark.parametrize("spec", [
@@ -21,10 +21,9 @@ def test_derivatives_match_finite_differences(spec: ReferenceSpec) -> None:
         assert accel == pytest.approx((reference(t + h)[1] - reference(t - h)[1]) / (2 * h), rel=1e-3, abs=1e-4)
 
 
-def test_step_ramp_and_command_time() -> None:
+def test_step_and_ramp() -> None:
     step = make(ReferenceSpec(type="step", amplitude_deg=-5.0, at_s=0.2))
     assert step(0.199)[0] == 0.0 and step(0.2)[0] == -5.0
-    assert command_time(step, 1.0) == pytest.approx(0.2)
     ramp = make(ReferenceSpec(type="ramp", rate_deg_s=2.0, at_s=0.0, final_deg=3.0))
     assert ramp(1.0)[0] == 2.0 and ramp(5.0) == (3.0, 0.0, 0.0)
     assert peak_abs(ramp, 5.0) == 3.0
