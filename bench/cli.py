@@ -278,15 +278,14 @@ def _replay_row(inbox: Inbox, head: list[float]) -> list[float]:
 def cmd_compare(args: argparse.Namespace) -> int:
     import json
 
-    from bench.compare import fault_table, markdown
+    from bench.compare import DEFAULT_METRICS, fault_table, markdown
 
     if not args.summary.exists():
         raise BenchError(f"{args.summary}: no such summary file")
     if args.faults:
         print(fault_table(json.loads(args.summary.read_text(encoding="utf-8"))))
         return EXIT_OK
-    metrics = tuple(args.metrics.split(",")) if args.metrics else ("dead_zone_s", "stick_slip_s", "flat_top_s", "overshoot_pct",
-                                                                   "iae_deg_s", "max_error_deg", "peak_power_w", "energy_j")
+    metrics = tuple(args.metrics.split(",")) if args.metrics else DEFAULT_METRICS
     print(markdown(json.loads(args.summary.read_text(encoding="utf-8")), metrics, not args.no_paper))
     return EXIT_OK
 

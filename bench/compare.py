@@ -33,9 +33,13 @@ def _cell(key: str, value: Any, fmt: Any) -> str:
     return fmt(value) if value is not None else "–"
 
 
-def markdown(summary: dict[str, Any], metrics: tuple[str, ...] | None = None, paper_rows: bool = True) -> str:
-    """The table; ``metrics`` picks columns (default: the paper's), ``paper_rows`` adds the paper's numbers."""
-    columns = [c for c in COLUMNS if metrics is None or c[0] in metrics]
+DEFAULT_METRICS = ("dead_zone_s", "stick_slip_s", "flat_top_s", "overshoot_pct", "iae_deg_s", "max_error_deg",
+                   "peak_power_w", "energy_j")
+
+
+def markdown(summary: dict[str, Any], metrics: tuple[str, ...] = DEFAULT_METRICS, paper_rows: bool = True) -> str:
+    """The table; ``metrics`` picks columns, ``paper_rows`` adds the paper's numbers and the averages."""
+    columns = [c for c in COLUMNS if c[0] in metrics]
     lines = []
     header = "| test | controller | preset | outcome | " + " | ".join(c[1] for c in columns) + " |"
     lines += [header, "|" + "---|" * (4 + len(columns))]

@@ -17,3 +17,12 @@ def test_readme_starts_with_the_two_commands() -> None:
     block = text[text.index("```sh") + 5: text.index("```", text.index("```sh") + 5)]
     commands = [line.split("#")[0].strip() for line in block.strip().splitlines()]
     assert commands == ["make demo", "make test"]
+
+
+def test_readme_results_table_is_what_the_paper_campaign_produces(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from bench.config import load_campaign, load_station
+    from bench.runner import run_campaign, summary_markdown
+
+    summary = run_campaign(load_campaign("paper"), load_station(None), tmp_path)
+    table = summary_markdown(summary).split("\n\n", 1)[1].strip()
+    assert table in (ROOT / "README.md").read_text(), "re-run `make demo` and paste runs/demo-paper/summary.md into the README"
