@@ -70,7 +70,7 @@ class TraceRecorder:
     is written from the loop without a thread (a writer thread would compete for the GIL on every
     frame). When the run ends, python-can's own ASCWriter/BLFWriter turn the log into the
     CANalyzer/SavvyCAN formats; a killed run leaves ``can.log`` readable up to its last block,
-    and ``bench trace-convert`` (or ``can.logconvert``) makes the ASC from it later.
+    and ``python -m bench.recorder can.log can.asc`` (or ``can.logconvert``) makes the ASC from it later.
     """
 
     def __init__(self, directory: Path, fmt: str = "asc", channel: str = "can0", block_frames: int = 600) -> None:

@@ -46,3 +46,25 @@ def test_emulator_process_reports_bad_options(udp_port: int) -> None:
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "no such preset" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_bench_monitor_shows_a_live_bus(udp_port: int, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT, EmulatorProcess
+
+    emulator = EmulatorProcess(udp_port, "--clock", "realtime")
+    try:
+        station = tmp_path / "mon.yaml"
+        station.write_text(f"name: mon\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
+                           "emulator: external\n")
+        result = subprocess.run([sys.executable, "-m", "bench", "monitor", "--station", str(station), "--duration", "0.6"],
+                                cwd=ROOT, capture_output=True, text=True, timeout=120)
+    finally:
+        emulator.stop()
+    assert result.returncode == 0, result.stderr
+    last = result.stdout.strip().split("bench monitor")[-1]
+    for heartbeat in ("HEARTBEAT_1", "HEARTBEAT_2", "HEARTBEAT_3", "HEARTBEAT_4"):
+        assert heartbeat in last and "NmtState=127" in last  # pre-operational: nobody sent NMT start
+    assert "'crc_errors': 0" in last
