@@ -164,6 +164,7 @@ class ControlLoop:
         if trip is not None and trip.reason == "drive_fault" and self.result.drive_error_code:
             # the code travels in DRIVE_STATUS2 (10 ms), often after the statusword showed the fault
             self.result.trip = dataclasses.replace(trip, detail=f"{trip.detail.split(', error')[0]}, error {describe_error(self.result.drive_error_code)}")
+        self.result.sim_time_s = self.result.ticks_run * self.period_s
         self.result.wall_time_s = time.perf_counter() - wall0
         self.result.overruns = self.clock.overruns  # type: ignore[attr-defined]
 
@@ -215,7 +216,6 @@ class ControlLoop:
             self._send_command(now, limited)
             self._record(now, Phase.RUN, ref, limited, flags, overrun, meas)
             self.result.ticks_run = k + 1
-        self.result.sim_time_s = self.result.ticks_run * dt
 
     def _safe_stop(self) -> None:
         """Quick stop until the drive has left its powered states, then disable; never raises."""

@@ -53,6 +53,8 @@ class RunRecord:
     trip: dict[str, Any] | None = None
     error: str | None = None
     fault: dict[str, Any] | None = None  # fault tests: fault, fault_detected, detection_latency_periods, ...
+    sim_time_s: float = 0.0  # simulated (or rig) time of the test phase
+    wall_time_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -105,7 +107,8 @@ def run_campaign(
                 if shared is None:
                     connection.close()
             records.append(record)
-            progress(f"{label}: {record.outcome}" + (f" ({record.trip['reason']})" if record.trip else ""))
+            progress(f"{label}: {record.outcome}" + (f" ({record.trip['reason']})" if record.trip else "")
+                     + f", {record.sim_time_s:.1f} s of test in {record.wall_time_s:.1f} s")
     finally:
         if shared is not None:
             shared.close()
@@ -230,6 +233,8 @@ def run_one(
         trip=result.trip.as_dict() if result.trip else None,
         error=result.error,
         fault=fault_report or None,
+        sim_time_s=result.sim_time_s,
+        wall_time_s=round(result.wall_time_s, 3),
     )
 
 
