@@ -7,7 +7,7 @@ separate files so that the same campaign runs on the emulator, on vcan0 and on t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -247,7 +247,7 @@ def load_campaign(name_or_path: str) -> CampaignConfig:
             raise
         except ValueError as error:
             raise ConfigError(where, str(error)) from None
-    for i, preset in enumerate(campaign.presets):
+    for i, preset in enumerate(campaign.presets):  # every preset must load (file, schema, physics)
         try:
             load_preset(resolve_preset(preset, path.parent))
         except ConfigError as error:
@@ -262,7 +262,7 @@ def load_campaign(name_or_path: str) -> CampaignConfig:
         for controller in limit.controllers:
             if controller not in controller_names:
                 raise ConfigError(where, f"names unknown controller {controller!r}")
-    return _with_source(campaign, source)
+    return replace(campaign, source=source)
 
 
 def resolve_preset(preset: str, base_dir: Path) -> str:
@@ -270,12 +270,6 @@ def resolve_preset(preset: str, base_dir: Path) -> str:
     if preset.endswith((".yaml", ".yml")) and not Path(preset).is_absolute():
         return str(base_dir / preset)
     return preset
-
-
-def _with_source(campaign: CampaignConfig, source: str) -> CampaignConfig:
-    from dataclasses import replace
-
-    return replace(campaign, source=source)
 
 
 def _lines(raw: Any) -> Any:

@@ -1,24 +1,15 @@
-"""One exception root for the bench app; configuration errors come from :mod:`drivers.yamlconfig`."""
+"""One exception root for the bench app; configuration errors come from :mod:`drivers.yamlconfig`.
+
+Safety trips and interrupts are not exceptions here: a trip is a :class:`bench.safety.Trip` record
+and an interrupt a :class:`bench.loop.StopRequest`, so the loop always reaches its safe stop.
+"""
 from __future__ import annotations
 
 from drivers.yamlconfig import ConfigError
 
 
 class BenchError(Exception):
-    """Root of the bench app's own errors."""
+    """Root of the bench app's own errors (refused setups, failed identification, ...)."""
 
 
-class SafetyTrip(BenchError):
-    """A safety condition stopped the run; ``reason`` is a short machine-readable key."""
-
-    def __init__(self, reason: str, detail: str) -> None:
-        super().__init__(f"safety trip: {reason}: {detail}")
-        self.reason = reason
-        self.detail = detail
-
-
-class RunInterrupted(BenchError):
-    """Ctrl-C or SIGTERM arrived; the run was brought to a safe stop."""
-
-
-__all__ = ["BenchError", "ConfigError", "RunInterrupted", "SafetyTrip"]
+__all__ = ["BenchError", "ConfigError"]
