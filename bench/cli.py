@@ -17,6 +17,7 @@ import can
 from bench.config import load_campaign, load_station
 from bench.errors import BenchError
 from bench.loop import StopRequest
+from bench.progress import ProgressBar
 from bench.recorder import SignalRecorder
 from bench.runner import run_campaign
 from drivers.channel import Inbox
@@ -119,10 +120,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     station = load_station(args.station)
     out = args.out or Path("runs") / f"{dt.datetime.now():%Y%m%d-%H%M%S}-{campaign.name}"
     stop = StopRequest()
-    progress = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    plan_s = sum(t.duration_s for t in campaign.tests) * len(campaign.controllers) * len(campaign.presets) * campaign.repeats
+    progress = None if args.quiet else ProgressBar(plan_s)
     wall0 = time.perf_counter()
-    with _signals_stop(stop):
-        summary = run_campaign(campaign, station, out, stop=stop, progress=progress)
+    try:
+        with _signals_stop(stop):
+            summary = run_campaign(campaign, station, out, stop=stop, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
     print_summary(summary)
     print(f"\n{len(summary['runs'])} runs in {time.perf_counter() - wall0:.1f} s; results in {out}/summary.json")
     return exit_code(summary)
@@ -299,9 +305,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
     campaign = replace(load_campaign("identify"), presets=(preset,))
     runs = args.runs or Path("runs") / f"{dt.datetime.now():%Y%m%d-%H%M%S}-identify-{preset}"
     stop = StopRequest()
-    with _signals_stop(stop):
-        summary = run_campaign(campaign, station, runs, stop=stop,
-                               progress=lambda text: print(text, file=sys.stderr, flush=True))
+    progress = ProgressBar(sum(t.duration_s for t in campaign.tests))
+    try:
+        with _signals_stop(stop):
+            summary = run_campaign(campaign, station, runs, stop=stop, progress=progress)
+    finally:
+        progress.close()
     if exit_code(summary) != EXIT_OK:
         raise BenchError(f"identification runs did not all pass (see {runs}/summary.json)")
     values = identify_from_runs(runs, summary, station.gear)

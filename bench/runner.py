@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from bench import controllers, metrics, references
 from bench.clock import RealtimeClock, SimClock
@@ -36,7 +36,14 @@ from drivers.errors import DeviceError
 from plant_emulator.emulator import EMU_SELECT_PRESET, EMU_DONE
 from plant_emulator.params import Preset, load_preset
 
-ProgressFn = Callable[[str], None]
+class Progress(Protocol):
+    """Told what runs and how far it got (bench.progress.ProgressBar is one)."""
+
+    def start(self, label: str) -> None: ...
+
+    def advance(self, run_time_s: float) -> None: ...
+
+    def finish_run(self, run_length_s: float) -> None: ...
 
 
 @dataclass
@@ -70,13 +77,12 @@ def run_campaign(
     station: StationConfig,
     out: Path,
     stop: StopRequest | None = None,
-    progress: ProgressFn | None = None,
+    progress: Progress | None = None,
     live: Callable[..., None] | None = None,
 ) -> dict[str, Any]:
     """Run everything and write ``summary.json``; return the summary."""
     converter = TraceConverter(defer=station.clock == "realtime")
     stop = stop or StopRequest()
-    progress = progress or (lambda text: None)
     out.mkdir(parents=True, exist_ok=True)
     codec = make_codec(station)
     base_dir = Path(campaign.source).parent if campaign.source else Path(".")
@@ -99,16 +105,18 @@ def run_campaign(
                 break
             run_dir = run_dir_for(out, test.name, spec.name, preset.name, repeat, campaign.repeats)
             label = f"[{index}/{len(plan)}] {test.name} / {spec.name} / {preset.name}" + (f" / rep{repeat}" if campaign.repeats > 1 else "")
-            progress(f"{label} ...")
+            if progress is not None:
+                progress.start(label)
             connection = shared or connect(station, codec, preset)
             try:
-                record = run_one(campaign, station, connection, preset, test, spec, repeat, run_dir, out, stop, live, converter)
+                record = run_one(campaign, station, connection, preset, test, spec, repeat, run_dir, out, stop,
+                                 live, converter, progress)
             finally:
                 if shared is None:
                     connection.close()
             records.append(record)
-            progress(f"{label}: {record.outcome}" + (f" ({record.trip['reason']})" if record.trip else "")
-                     + f", {record.sim_time_s:.1f} s of test in {record.wall_time_s:.1f} s")
+            if progress is not None:
+                progress.finish_run(test.duration_s)
     finally:
         if shared is not None:
             shared.close()
@@ -151,6 +159,7 @@ def run_one(
     stop: StopRequest,
     live: Callable[..., None] | None = None,
     converter: TraceConverter | None = None,
+    progress: Progress | None = None,
 ) -> RunRecord:
     run_dir.mkdir(parents=True, exist_ok=True)
     base_dir = Path(campaign.source).parent if campaign.source else Path(".")
@@ -188,6 +197,8 @@ def run_one(
             armed["done"] = True
         if live is not None:
             live(test=test.name, controller=spec.name, preset=preset.name, phase=phase, t=t, row=row)
+        if progress is not None and phase is Phase.RUN:
+            progress.advance(t)
 
     loop = ControlLoop(rig, clock, SafetyLayer(station.safety, station.period_s), controller, reference,
                        test.duration_s, recorder, stop, wait_s, internals, on_tick)

@@ -1,0 +1,63 @@
+"""Progress of long work on a terminal: a bar, what runs now, and how long is left.
+
+Quiet when the output is not a terminal (CI logs, pipes): there the summary at the end says it all.
+The time left is the simulated time still to run divided by the simulated-per-wall rate seen so far.
+"""
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from typing import TextIO
+
+
+class ProgressBar:
+    def __init__(self, total_s: float, stream: TextIO | None = None, min_interval_s: float = 0.2) -> None:
+        self.stream = stream or sys.stderr
+        self.enabled = self.stream.isatty()
+        self.total_s = max(total_s, 1e-9)
+        self.min_interval_s = min_interval_s
+        self.done_s = 0.0  # simulated seconds of finished runs
+        self.label = ""
+        self._run_s = 0.0
+        self._t0 = time.perf_counter()
+        self._last_draw = 0.0
+
+    def start(self, label: str) -> None:
+        self.label = label
+        self._run_s = 0.0
+        self.draw(force=True)
+
+    def advance(self, run_time_s: float) -> None:
+        """The current run has reached ``run_time_s`` of test time."""
+        self._run_s = max(run_time_s, 0.0)
+        self.draw()
+
+    def finish_run(self, run_length_s: float) -> None:
+        self.done_s += run_length_s
+        self._run_s = 0.0
+
+    def text(self, width: int) -> str:
+        done = min(self.done_s + self._run_s, self.total_s)
+        elapsed = time.perf_counter() - self._t0
+        left = (self.total_s - done) * elapsed / done if done > 0 and elapsed > 0 else None
+        eta = f"{left:5.0f} s left" if left is not None else "      …     "
+        bar_width = max(10, min(30, width - len(self.label) - 30))
+        filled = int(bar_width * done / self.total_s)
+        return f"[{'#' * filled}{'.' * (bar_width - filled)}] {100 * done / self.total_s:3.0f} % {eta}  {self.label}"[:width]
+
+    def draw(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last_draw < self.min_interval_s:
+            return
+        self._last_draw = now
+        width = shutil.get_terminal_size((100, 20)).columns - 1
+        self.stream.write("\r" + self.text(width).ljust(width))
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\r" + " " * (shutil.get_terminal_size((100, 20)).columns - 1) + "\r")
+            self.stream.flush()
