@@ -89,6 +89,16 @@ class GearSpec:
         """Rudder rad per motor rad."""
         return self.pump_displacement_m3_rev / (2 * math.pi * self.vane_displacement_m3_rad)
 
+    @property
+    def pump_m3_rad(self) -> float:
+        """q_p: pump displacement per motor radian."""
+        return self.pump_displacement_m3_rev / (2 * math.pi)
+
+    @property
+    def capacitance_m3_pa(self) -> float:
+        """C_h = V_t / (4·βe): oil volume the load pressure stores per pascal."""
+        return self.oil_volume_m3 / (4 * self.bulk_modulus_pa)
+
 
 @dataclass(frozen=True)
 class StationConfig:
@@ -206,6 +216,11 @@ class CampaignConfig:
     repeats: int = ranged(1, 1, 1000)
     limits: tuple[LimitSpec, ...] = ()
     source: str = ""  # the file it came from (set by the loader)
+
+    @property
+    def base_dir(self) -> Path:
+        """Relative paths in the campaign (tables, presets, friction files) are relative to its file."""
+        return Path(self.source).parent if self.source else Path(".")
 
 
 def load_campaign(name_or_path: str) -> CampaignConfig:

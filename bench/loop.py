@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from bench.controllers.base import Command, Controller, Measurement, Setpoint
 from bench.recorder import SignalRecorder
 from bench.references import Reference
-from bench.rig import Rig
+from bench.rig import Readings, Rig
 from bench.safety import Flag, SafetyLayer, Trip
 from drivers.cia402 import Goal, State, describe_error
 from drivers.errors import ProtocolError, StaleDataError
@@ -258,8 +258,7 @@ class ControlLoop:
         if overrun and check:
             trip = self.safety.note_overrun(now, self._tick)
             if trip is not None:
-                phase = Phase.RUN if self._t_run0 > 0 else Phase.ENABLE
-                self._record(now, phase, Setpoint(float("nan")), Command(), Flag.TRIPPED, True)  # the period is on disk too
+                self._record_trip_row(now, self._t_run0 > 0, True)
                 raise _Tripped(trip)
         self.rig.cycle(now, self.wait_s())
         return now, overrun
@@ -273,14 +272,11 @@ class ControlLoop:
         rig = self.rig
         flags = Flag.NONE
         try:
-            status = rig.drive.status(now)
-            encoder = rig.encoder.read(now)
-            pressure = rig.pressure.read(now)
-            power = rig.power_meter.read(now)
+            readings = rig.read(now)
         except StaleDataError as error:
-            phase = Phase.RUN if require_enabled else Phase.ENABLE
-            self._record(now, phase, Setpoint(float("nan")), Command(), Flag.TRIPPED, False)  # the period is on disk too
+            self._record_trip_row(now, require_enabled, False)
             raise _Tripped(Trip(_stale_reason(str(error)), str(error), now, self._tick)) from None
+        status, encoder, pressure, _ = readings
         self._note_state(status.state, now)
         if max(encoder.age_s, pressure.age_s, status.age_s) > 0.5 * self.period_s:
             flags |= Flag.SENSOR_HELD
@@ -299,15 +295,7 @@ class ControlLoop:
                 trip = Trip(f"heartbeat_{problem[0].lower()}", f"{problem[0]}: {problem[1]}", now, self._tick)
             if trip is None and require_enabled:
                 trip = self._check_plausibility(encoder.angle_deg, status.velocity_rpm, now)
-        meas = Measurement(
-            t=now,
-            angle_deg=encoder.angle_deg,
-            motor_speed_rpm=status.velocity_rpm,
-            motor_torque_nm=status.torque_nm,
-            p1_bar=pressure.p1_bar,
-            p2_bar=pressure.p2_bar,
-            power_w=power.power_w,
-        )
+        meas = _measurement(now, readings)
         if trip is not None:
             self._record(now, Phase.RUN if require_enabled else Phase.ENABLE, Setpoint(encoder.angle_deg), Command(), Flag.TRIPPED, False, meas)
             raise _Tripped(trip)
@@ -331,17 +319,18 @@ class ControlLoop:
                         f"{self.config.plausibility_window_s:g} s, the encoder says {moved:+.2f}°", now, self._tick)
         return None
 
+    def _record_trip_row(self, now: float, in_test: bool, overrun: bool) -> None:
+        """A period that trips before it has a measurement is on disk too (samples_lost stays 0)."""
+        self._record(now, Phase.RUN if in_test else Phase.ENABLE, Setpoint(float("nan")), Command(), Flag.TRIPPED, overrun)
+
     def _try_measure(self, now: float) -> Measurement | None:
         """The newest values without any judgement (startup and stop rows), or None if incomplete."""
-        rig = self.rig
         try:
-            status = rig.drive.status(now)
-            encoder, pressure, power = rig.encoder.read(now), rig.pressure.read(now), rig.power_meter.read(now)
+            readings = self.rig.read(now)
         except (StaleDataError, ProtocolError):
             return None
-        self._note_state(status.state, now)
-        return Measurement(now, encoder.angle_deg, status.velocity_rpm, status.torque_nm, pressure.p1_bar,
-                           pressure.p2_bar, power.power_w)
+        self._note_state(readings.status.state, now)
+        return _measurement(now, readings)
 
     def _note_state(self, state: State, now: float) -> None:
         if state is not self._last_state:
@@ -390,6 +379,12 @@ class ControlLoop:
 
 class _Interrupted(Exception):
     pass
+
+
+def _measurement(now: float, readings: Readings) -> Measurement:
+    status, encoder, pressure, power = readings
+    return Measurement(now, encoder.angle_deg, status.velocity_rpm, status.torque_nm, pressure.p1_bar,
+                       pressure.p2_bar, power.power_w)
 
 
 def _stale_reason(message: str) -> str:

@@ -11,6 +11,7 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -18,11 +19,20 @@ from bench.config import StationConfig
 from drivers.channel import NMT_START, NMT_STATE_OPERATIONAL, SYNC_COUNTER_MAX, Inbox, Outbox
 from drivers.errors import DeviceTimeoutError, StaleDataError
 from drivers.protocol import Codec, heartbeat_name
-from drivers.sensors import Encoder, PowerMeter, PressureSensor
-from drivers.servo_drive import ServoDrive
+from drivers.sensors import Encoder, EncoderReading, PowerMeter, PowerReading, PressureReading, PressureSensor
+from drivers.servo_drive import DriveStatus, ServoDrive
 
 BENCH = "BENCH"
 DEVICE_NODES = ("DRIVE", "ENCODER", "PMETER", "PRESS")
+
+
+class Readings(NamedTuple):
+    """One period's newest values of the four devices."""
+
+    status: DriveStatus
+    encoder: EncoderReading
+    pressure: PressureReading
+    power: PowerReading
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,13 +164,17 @@ class Rig:
             if sample is None or sample.rx_time <= self._started_at or int(sample.values["NmtState"]) != NMT_STATE_OPERATIONAL:
                 return False
         try:
-            self.encoder.read(now)
-            self.pressure.read(now)
-            self.power_meter.read(now)
-            self.drive.status(now)
+            self.read(now)
         except StaleDataError:
             return False
         return True
+
+    def read(self, now: float) -> Readings:
+        """The four devices' newest values, the drive first.
+
+        :raises StaleDataError: the first device whose data is too old. :raises ProtocolError: bad statusword.
+        """
+        return Readings(self.drive.status(now), self.encoder.read(now), self.pressure.read(now), self.power_meter.read(now))
 
     # ---- emulator service port ---------------------------------------------------------------------
     def emulator_control(self, command: int, preset_name: str = "", timeout_s: float = 2.0) -> EmuAnswer:

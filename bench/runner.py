@@ -85,8 +85,7 @@ def run_campaign(
     stop = stop or StopRequest()
     out.mkdir(parents=True, exist_ok=True)
     codec = make_codec(station)
-    base_dir = Path(campaign.source).parent if campaign.source else Path(".")
-    presets = [load_preset(resolve_preset(name, base_dir)) for name in campaign.presets]
+    presets = [load_preset(resolve_preset(name, campaign.base_dir)) for name in campaign.presets]
     plan = [
         (preset, test, spec, repeat)
         for preset in presets
@@ -162,10 +161,9 @@ def run_one(
     progress: Progress | None = None,
 ) -> RunRecord:
     run_dir.mkdir(parents=True, exist_ok=True)
-    base_dir = Path(campaign.source).parent if campaign.source else Path(".")
-    reference = references.make(test.reference, base_dir)
+    reference = references.make(test.reference, campaign.base_dir)
     context = ControllerContext(station.gear, station.period_s, station.safety.speed_limit_rpm, station.safety.torque_limit_nm,
-                                preset.name, base_dir)
+                                preset.name, campaign.base_dir)
     controller = controllers.make(spec, context)
     internals = tuple(sorted(controller.internals()))
     meta = _meta(campaign, station, connection, preset, test, spec, repeat)

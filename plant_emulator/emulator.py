@@ -222,10 +222,7 @@ class Emulator:
         period also has everything else of it (one sender, frames in order)."""
         self.syncs += 1
         if self.clock == "sync":
-            self.plant.advance(self.sync_period_s)
-            self._tick_faults(self.plant.time, self.sync_period_s)
-            self.drive.supervise(self.plant, self.plant.time)
-            self._send_due(self.plant.time)
+            self.advance(self.sync_period_s)
         now = self.now()
         for spec in self._sync_frames:
             node = self._node_of(spec)

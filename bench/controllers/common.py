@@ -107,10 +107,10 @@ class RudderSpeedEstimator:
     """ω̂ = (q_p·ω_m − C_t·p_L − C_h·ṗ_L) / D_m, with ṗ_L through a first-order filter."""
 
     def __init__(self, gear: GearSpec, filter_s: float = 0.005) -> None:
-        self.q_p = gear.pump_displacement_m3_rev / (2 * math.pi)
+        self.q_p = gear.pump_m3_rad
         self.d_m = gear.vane_displacement_m3_rad
         self.c_t = gear.leakage_m3_s_pa
-        self.c_h = gear.oil_volume_m3 / (4 * gear.bulk_modulus_pa)
+        self.c_h = gear.capacitance_m3_pa
         self.filter_s = filter_s
         self.reset()
 

@@ -68,9 +68,9 @@ class IbacController:
         self.friction: FrictionModel = load_friction(params.friction, context.base_dir, context.preset)
         self.mode = MODE_CSV if params.form == "speed" else MODE_CST
         self.ratio = gear.ratio
-        self.q_p = gear.pump_displacement_m3_rev / (2 * math.pi)
+        self.q_p = gear.pump_m3_rad
         self.d_m = gear.vane_displacement_m3_rad
-        self.c_h = gear.oil_volume_m3 / (4 * gear.bulk_modulus_pa)
+        self.c_h = gear.capacitance_m3_pa
         self.c_t = gear.leakage_m3_s_pa
         eta = gear.pump_efficiency
         self.j_eq = gear.rudder_inertia_kg_m2 + eta * gear.motor_inertia_kg_m2 / self.ratio**2
