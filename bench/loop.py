@@ -25,6 +25,7 @@ from bench.rig import Readings, Rig
 from bench.safety import Flag, SafetyLayer, Trip
 from drivers.cia402 import Goal, State, describe_error
 from drivers.errors import ProtocolError, StaleDataError
+from drivers.units import RPM_TO_RAD_S
 
 
 
@@ -307,7 +308,7 @@ class ControlLoop:
         limit = self.config.encoder_plausibility_deg
         if limit <= 0:
             return None
-        self._motor_angle += motor_rpm * (2 * math.pi / 60) * self.period_s
+        self._motor_angle += motor_rpm * RPM_TO_RAD_S * self.period_s
         self._plausibility.append((angle_deg, self._motor_angle))
         if len(self._plausibility) < self._plausibility.maxlen:  # type: ignore[operator]
             return None

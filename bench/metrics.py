@@ -12,6 +12,8 @@ from typing import Final
 
 import numpy as np
 
+from drivers.units import RPM_TO_RAD_S
+
 MOVE_THRESHOLD_DEG: Final = 0.05  # dead zone ends when the rudder has moved this far
 STICK_SPEED_DEG_S: Final = 0.1  # |rudder speed| below this counts as stuck (≈1.7e-3 rad/s)
 STICK_ERROR_DEG: Final = 0.05  # ... while |error| is above this
@@ -81,7 +83,7 @@ def compute(signals: Mapping[str, np.ndarray], kind: str) -> dict[str, float | N
     out["mean_power_w"] = float(np.mean(power))
     out["energy_j"] = float(np.trapezoid(power, t)) if hasattr(np, "trapezoid") else float(np.trapz(power, t))
     if "motor_speed_rpm" in signals and "motor_torque_nm" in signals:
-        mech = np.asarray(signals["motor_speed_rpm"]) * (2 * math.pi / 60) * np.asarray(signals["motor_torque_nm"])
+        mech = np.asarray(signals["motor_speed_rpm"]) * RPM_TO_RAD_S * np.asarray(signals["motor_torque_nm"])
         out["peak_mech_power_w"] = float(np.max(np.abs(mech)))
     if kind == "step" and start is not None:
         out.update(step_response(t, ref, angle, start))

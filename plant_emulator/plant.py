@@ -9,10 +9,10 @@ import math
 
 import numpy as np
 
+from drivers.units import RAD_S_TO_RPM
 from plant_emulator import model as m
 from plant_emulator.params import Preset
 
-RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
 
 class Plant:

@@ -12,8 +12,9 @@ import math
 from dataclasses import dataclass
 
 from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
-from bench.controllers.common import RPM_TO_RAD_S, TrackingFilter
+from bench.controllers.common import TrackingFilter
 from drivers.cia402 import MODE_CSV
+from drivers.units import RPM_TO_RAD_S
 from drivers.yamlconfig import ranged
 
 

@@ -20,9 +20,9 @@ from typing import Any
 
 from bench.config import GearSpec
 from bench.controllers.base import Measurement, Setpoint
+from drivers.units import RPM_TO_RAD_S
 from drivers.yamlconfig import build, load_yaml, ranged
 
-RPM_TO_RAD_S = 2 * math.pi / 60
 BAR_TO_PA = 1e5
 
 

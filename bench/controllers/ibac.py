@@ -19,7 +19,6 @@ from typing import Any, Literal
 
 from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
 from bench.controllers.common import (
-    RPM_TO_RAD_S,
     FrictionModel,
     LugreObserver,
     RudderSpeedEstimator,
@@ -28,6 +27,7 @@ from bench.controllers.common import (
     load_friction,
 )
 from drivers.cia402 import MODE_CSV, MODE_CST
+from drivers.units import RPM_TO_RAD_S
 from drivers.yamlconfig import ranged
 
 

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 
 from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
-from bench.controllers.common import RPM_TO_RAD_S
+from drivers.units import RPM_TO_RAD_S
 from drivers.cia402 import MODE_CSV
 from drivers.yamlconfig import ranged
 

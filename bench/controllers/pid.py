@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 from bench.controllers.base import Command, ControllerContext, Measurement, Setpoint
 from drivers.cia402 import MODE_CSV
+from drivers.units import RAD_S_TO_RPM
 from drivers.yamlconfig import ranged
 
-RAD_S_TO_RPM = 60.0 / (2 * math.pi)
 
 
 @dataclass(frozen=True)
