@@ -1,13 +1,14 @@
 # rudder-bench: the two commands a new user needs, and a few more.
 #   make demo   install into .venv and run the paper campaign on the embedded emulator
 #   make test   install into .venv and run the whole test suite (what .ci/run calls)
+#   make test-vcan   the SocketCAN tests on a real vcan0 (host vcan, or User-Mode Linux fetched by .ci/with-vcan.sh)
 #   make faults / make robustness   the fault campaign / the robustness sweep, each with its summary.md
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test faults robustness bench-perf clean
+.PHONY: demo test test-vcan faults robustness bench-perf clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +27,9 @@ robustness: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not vcan"
+
+test-vcan: $(STAMP)
+	.ci/with-vcan.sh $(BIN)/python -m pytest -q -m vcan
 
 bench-perf: $(STAMP)
 	$(BIN)/python tests/benchmarks/bench_codec_plant.py

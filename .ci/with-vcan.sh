@@ -63,7 +63,7 @@ EOF
                 -o "Dir::State::Lists=$apt/lists" -o "Dir::Cache=$apt/cache" -o "Debug::NoLocking=1"
                 -o "APT::Sandbox::User=$(id -un)" -o "Acquire::Languages=none" -q)
     say "fetching User-Mode Linux (sid) and its helpers (trixie) into $CACHE"
-    apt-get "${opts[@]}" update >"$apt/update.log" 2>&1 \
+    apt-get "${opts[@]}" --error-on=any update >"$apt/update.log" 2>&1 \
         || die "apt-get update failed (no network to $MIRROR?); see $apt/update.log"
     local pkgs=(user-mode-linux/sid libc6/trixie patchelf/trixie libelf1t64/trixie kmod/trixie
                 libkmod2/trixie liblzma5/trixie libzstd1/trixie libssl3t64/trixie can-utils/trixie)
@@ -117,8 +117,9 @@ for dev in vcan0 vcan1; do
     ip link add dev \$dev type vcan && ip link set up \$dev || fail "could not bring up \$dev"
 done
 echo booted >"$RUN/booted"
-bash "$RUN/command.sh" </dev/null
-echo \$? >"$RUN/status"
+# through a pipe: the command sees no terminal (the console is one), as in any CI log
+bash "$RUN/command.sh" </dev/null 2>&1 | cat
+echo \${PIPESTATUS[0]} >"$RUN/status"
 sync
 halt -f
 EOF

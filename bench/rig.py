@@ -21,6 +21,7 @@ from drivers.errors import DeviceTimeoutError, StaleDataError
 from drivers.protocol import Codec, heartbeat_name
 from drivers.sensors import Encoder, EncoderReading, PowerMeter, PowerReading, PressureReading, PressureSensor
 from drivers.servo_drive import DriveStatus, ServoDrive
+from drivers.transport import BusLoad
 
 BENCH = "BENCH"
 DEVICE_NODES = ("DRIVE", "ENCODER", "PMETER", "PRESS")
@@ -86,11 +87,13 @@ class Rig:
         self._started_at = -1.0  # bench time of the last NMT start
         self._emu_sequence = 0
         self.sync_response_timeouts = 0
+        self.bus_load = BusLoad()  # everything sent and heard, unknown ids included
 
     # ---- one period ------------------------------------------------------------------------------
     def send(self, name: str, values: dict[str, float], now: float) -> can.Message:
         msg = self.outbox.send(name, values, timestamp=now)
         self.trace(msg)
+        self.bus_load.add(msg)
         return msg
 
     def cycle(self, now: float, wait_s: float) -> int:
@@ -132,6 +135,7 @@ class Rig:
         if msg.arbitration_id in self._own_ids and not msg.is_extended_id:
             return 0  # our own frame echoed (udp_multicast); already traced when sent
         self.trace(msg)
+        self.bus_load.add(msg)
         self.inbox.feed(msg, now)
         return 1
 
@@ -193,8 +197,8 @@ class Rig:
         deadline = time.perf_counter() + timeout_s
         while (remaining := deadline - time.perf_counter()) > 0:
             msg = self.bus.recv(remaining)
-            if msg is None or msg.arbitration_id != status_id:
-                continue
+            if msg is None or not self._take(msg, 0.0) or msg.arbitration_id != status_id:
+                continue  # every frame still goes to the trace (boot-ups of the reset nodes, say)
             values = self.codec.decode(msg).values
             if int(values["EmuSequence"]) == sequence:
                 return EmuAnswer(int(values["EmuResult"]), int(values["EmuDriveState"]), int(values["EmuPresetHash"]))

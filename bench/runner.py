@@ -373,6 +373,8 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "lateness_p99_s": lateness.percentile(99),
         "lateness_max_s": lateness.max_s if lateness.count else None,
         "rx": rig.inbox.stats.as_dict(),
+        # over wall time: in real time that is the bus's load; in lock-step it is what this machine pushed
+        "bus": rig.bus_load.as_dict(result.wall_time_s, rig.station.bus.bitrate),
         "sync_response_timeouts": rig.sync_response_timeouts,
         "safety_interventions": loop.safety.counts,
     }

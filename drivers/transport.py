@@ -118,3 +118,35 @@ def open_in_process_pair(channel: str) -> tuple[can.BusABC, can.BusABC]:
         LockstepVirtualBus(channel=channel, preserve_timestamps=True),
         LockstepVirtualBus(channel=channel, preserve_timestamps=True),
     )
+
+
+def frame_bits(msg: can.Message) -> int:
+    """Bits a classic CAN data frame occupies on the wire, interframe space included, without stuff bits.
+
+    Standard frame: 47 + 8·DLC bits; extended: 67 + 8·DLC (ISO 11898-1 field lengths). Bit stuffing
+    adds up to ≈20 % more, data-dependent, so loads computed from this are a lower bound (as
+    ``canbusload`` without ``-b``).
+    """
+    return (67 if msg.is_extended_id else 47) + 8 * len(msg.data)
+
+
+@dataclass(slots=True)
+class BusLoad:
+    """Every frame a node saw or sent on its bus, for a bus-load figure over some span of time."""
+
+    frames: int = 0
+    bits: int = 0
+
+    def add(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.bits += frame_bits(msg)
+
+    def as_dict(self, span_s: float, bitrate: int) -> dict[str, float | int | None]:
+        """Frames and bits, and their share of ``bitrate`` over ``span_s`` (None for an empty span)."""
+        rate = self.bits / span_s if span_s > 0 else None
+        return {
+            "frames": self.frames,
+            "bits": self.bits,
+            "frames_per_s": self.frames / span_s if span_s > 0 else None,
+            "load_pct": 100.0 * rate / bitrate if rate is not None else None,
+        }

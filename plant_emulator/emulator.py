@@ -2,7 +2,7 @@
 
 - ``sync``: each SYNC advances the plant by exactly one control period, then the OnSync frames
   answer it; a run is repeatable bit for bit and as fast as the bench can go, over any transport.
-- ``realtime``: the plant follows the wall clock in 1 ms ticks; SYNC only triggers the OnSync
+- ``realtime``: the plant follows the wall clock in ticks (1 ms unless told); SYNC only triggers the OnSync
   frames, as on the rig.
 - lock-step (tests, in process): call :meth:`Emulator.handle` / :meth:`Emulator.pump` directly, or
   :meth:`Emulator.advance` to move the plant without any SYNC.
@@ -34,7 +34,7 @@ from plant_emulator.plant import Plant
 log = logging.getLogger(__name__)
 
 ClockMode = Literal["sync", "realtime"]
-REALTIME_TICK_S = 1e-3
+REALTIME_TICK_S = 1e-3  # default realtime tick: plant step, cyclic frames and watchdog checks
 EMU_RESET: Final = 1
 EMU_SELECT_PRESET: Final = 2
 EMU_REPORT: Final = 3
@@ -73,8 +73,10 @@ class Emulator:
         sync_period_s: float = 1e-3,
         codec: Codec | None = None,
         extra_presets: Iterable[Preset] = (),
+        realtime_tick_s: float = REALTIME_TICK_S,
     ) -> None:
         self.bus = bus
+        self.realtime_tick_s = realtime_tick_s
         self.codec = codec or Codec()
         self.clock = clock
         self.sync_period_s = sync_period_s
@@ -285,7 +287,7 @@ class Emulator:
 
     # ---- serving ---------------------------------------------------------------------------------
     def serve(self, stop: Callable[[], bool], poll: bool = False) -> None:
-        """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, 1 ms ticks in ``realtime``.
+        """Serve until ``stop()`` is true: blocking receive in ``sync`` mode, ticks of ``realtime_tick_s`` in ``realtime``.
 
         ``poll`` (realtime only) busy-polls the bus instead of sleeping in it: one core for a
         SYNC-to-answer latency that no longer includes waking an idle CPU (≈0.5 ms on VMs).
@@ -298,7 +300,8 @@ class Emulator:
                     self.handle(msg)
             return
         assert self._t0_wall is not None
-        deadline = self._t0_wall + REALTIME_TICK_S
+        tick = self.realtime_tick_s
+        deadline = self._t0_wall + tick
         while not stop():
             while (remaining := deadline - time.monotonic()) > 0:
                 msg = self.bus.recv(0.0 if poll else remaining)
@@ -306,12 +309,12 @@ class Emulator:
                     self.handle(msg)
             self.plant.advance_to(deadline - self._t0_wall)
             now = self.now()
-            self._tick_faults(now, REALTIME_TICK_S)
+            self._tick_faults(now, tick)
             self.drive.supervise(self.plant, now)
             self._send_due(now)
-            deadline += REALTIME_TICK_S
+            deadline += tick
             if time.monotonic() - deadline > 0.1:  # stalled (machine suspended): resynchronise
-                deadline = time.monotonic() + REALTIME_TICK_S
+                deadline = time.monotonic() + tick
 
     def describe(self) -> str:
         lines = [f"plant emulator: preset {self.preset.name}, clock {self.clock}, SYNC period {self.sync_period_s * 1e3:g} ms"]

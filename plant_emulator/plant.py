@@ -14,7 +14,6 @@ from plant_emulator import model as m
 from plant_emulator.params import Preset
 
 
-
 class Plant:
     """One steering gear. All quantities SI unless the name says otherwise."""
 
@@ -27,6 +26,9 @@ class Plant:
         self.u = m.default_inputs()
         self.steps = 0
         self.reset()
+        # Load (or compile) the integrator now, not at the first SYNC: that takes 0.3 s here and
+        # seconds inside User-Mode Linux, and a node must not announce itself before it can answer.
+        m.advance(self.x.copy(), self.u.copy(), self.p, self.step_s, 0)
 
     def reset(self) -> None:
         self.x[:] = 0.0

@@ -72,14 +72,20 @@ def udp_bus(port: int) -> can.BusABC:
 
 
 class EmulatorProcess:
-    """``plant-emulator`` in a separate process on udp_multicast; stopped with SIGINT."""
+    """``plant-emulator`` in a separate process, on udp_multicast ``port`` or on SocketCAN ``channel``.
 
-    def __init__(self, port: int, *extra: str) -> None:
+    Stopped with SIGINT; its ``--state-file`` (counters, drive state) is read after it ends.
+    """
+
+    def __init__(self, port: int | None, *extra: str, socketcan: str | None = None) -> None:
         self.port = port
-        self.state_file = Path(os.environ.get("TMPDIR", "/tmp")) / f"emu-state-{os.getpid()}-{port}.json"
+        self.socketcan = socketcan
+        where = ["--interface", "socketcan", "--channel", socketcan] if socketcan else \
+            ["--interface", "udp_multicast", "--port", str(port)]
+        self.state_file = Path(os.environ.get("TMPDIR", "/tmp")) / f"emu-state-{os.getpid()}-{port or socketcan}.json"
+        self.state_file.unlink(missing_ok=True)
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "plant_emulator", "--interface", "udp_multicast", "--port", str(port),
-             "--state-file", str(self.state_file), *extra],
+            [sys.executable, "-m", "plant_emulator", *where, "--state-file", str(self.state_file), *extra],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
         )
         assert self.process.stdout is not None
@@ -97,6 +103,9 @@ class EmulatorProcess:
         self.banner = "".join(banner)
 
     def bus(self) -> can.BusABC:
+        if self.socketcan:
+            return open_bus(BusConfig("socketcan", self.socketcan))
+        assert self.port is not None
         return udp_bus(self.port)
 
     def stop(self, timeout: float = 20.0) -> str:

@@ -1,0 +1,306 @@
+"""The SocketCAN path on a real vcan0, with can-utils as a peer nobody here wrote.
+
+Run with ``.ci/with-vcan.sh .venv/bin/python -m pytest -m vcan`` (``make test-vcan``): it gives the
+tests a vcan0 and vcan1, on the host where the kernel has vcan, inside User-Mode Linux where not.
+Under ``CI=true`` a missing vcan0 or can-utils fails these tests; elsewhere they skip and say how.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import pytest
+
+from bench.config import load_campaign, load_station
+from bench.recorder import read_signals
+from bench.runner import run_campaign
+from dbc import DBC_PATH
+from drivers.cia402 import Goal, State
+from drivers.protocol import Codec
+from tests.conftest import ROOT, EmulatorProcess
+from tests.helpers import DriverSide
+
+pytestmark = pytest.mark.vcan
+
+HOW = ("get one with 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0' "
+       "(and can-utils), or run through '.ci/with-vcan.sh .venv/bin/python -m pytest -m vcan' (User-Mode Linux)")
+QUICK = load_campaign("quick")
+
+
+def _unavailable(reason: str) -> None:
+    """In CI a vcan test that cannot run fails; on a desk it skips and says how to get vcan0."""
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"CI=true and {reason}; {HOW}", pytrace=False)
+    pytest.skip(f"{reason}; {HOW}")
+
+
+@pytest.fixture(scope="module")
+def vcan() -> str:
+    for channel in ("vcan0", "vcan1"):
+        try:
+            with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as sock:
+                sock.bind((channel,))
+        except OSError as error:
+            _unavailable(f"no SocketCAN {channel} here ({error})")
+    missing = [tool for tool in ("candump", "cansend", "cangen") if shutil.which(tool) is None]
+    if missing:
+        _unavailable(f"can-utils not on PATH ({', '.join(missing)})")
+    return "vcan0"
+
+
+@pytest.fixture
+def emulator(vcan: str) -> Iterator[EmulatorProcess]:
+    """A fresh emulator process whose end state a test reads."""
+    process = EmulatorProcess(None, socketcan=vcan)
+    yield process
+    process.stop()
+
+
+@pytest.fixture(scope="module")
+def shared_emulator(vcan: str) -> Iterator[EmulatorProcess]:
+    """One emulator for whole campaigns: each run resets it over EMU_CONTROL (a process start costs ≈10 s in UML)."""
+    process = EmulatorProcess(None, socketcan=vcan)
+    yield process
+    process.stop()
+
+
+def _station(tmp_path: Path, channel: str, **extra: Any) -> Path:
+    lines = [f"name: vcan-test\nbus: {{interface: socketcan, channel: {channel}}}\nemulator: external\n"]
+    lines += [f"{key}: {value}\n" for key, value in {"clock": "sync", "response_timeout_s": 5.0, **extra}.items()]
+    path = tmp_path / f"station-{channel}.yaml"
+    path.write_text("".join(lines))
+    return path
+
+
+class Candump:
+    """``candump -L`` on a channel, writing to a file; started and stopped on marker frames it must show."""
+
+    MARK = 0x7AA  # an id the DBC leaves free
+
+    def __init__(self, channel: str, path: Path) -> None:
+        self.channel, self.path = channel, path
+        self._file = path.open("w")
+        self.process = subprocess.Popen(["candump", "-L", channel], stdout=self._file, stderr=subprocess.PIPE, text=True)
+        self._mark("01")
+
+    def _mark(self, data: str) -> None:
+        """cansend a marker until candump has written it (candump opens its socket asynchronously)."""
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            subprocess.run(["cansend", self.channel, f"{self.MARK:03X}#{data}"], check=True, timeout=10)
+            time.sleep(0.05)
+            if f"{self.MARK:03X}#{data}" in self.path.read_text():
+                return
+        raise AssertionError(f"candump on {self.channel} did not show marker {data} within 20 s")
+
+    def stop(self) -> list[can.Message]:
+        """Every frame between the two markers, in bus order."""
+        self._mark("02")
+        self.process.terminate()
+        self.process.wait(timeout=10)
+        self._file.close()
+        frames = list(can.LogReader(str(self.path)))
+        start = next(i for i, f in enumerate(frames) if f.arbitration_id == self.MARK and bytes(f.data) == b"\x01")
+        end = max(i for i, f in enumerate(frames) if f.arbitration_id == self.MARK and bytes(f.data) == b"\x02")
+        return [f for f in frames[start + 1:end] if f.arbitration_id != self.MARK]
+
+
+def _key(frame: can.Message) -> tuple[int, bytes]:
+    return frame.arbitration_id, bytes(frame.data)
+
+
+@pytest.fixture(scope="module")
+def in_process_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("local")
+    return run_campaign(QUICK, load_station(None), out), out
+
+
+def test_drivers_against_an_emulator_process_over_socketcan(emulator: EmulatorProcess, codec: Codec) -> None:
+    bus = emulator.bus()
+    try:
+        side = DriverSide(codec, bus)
+        side.start_nodes()
+        side.tick()
+        side.enable()
+        for _ in range(300):
+            side.tick(velocity_rpm=1200.0)
+        assert side.drive.status(side.now).velocity_rpm == pytest.approx(1200.0, abs=2.0)
+        assert side.encoder.read(side.now).angle_deg > 0.5
+        side.drive.goal = Goal.DISABLED
+        side.ticks_until(lambda: side.drive.state(side.now) is State.SWITCH_ON_DISABLED, 20)
+        assert side.inbox.stats.rejected == 0 and side.inbox.stats.lost_frames == 0
+    finally:
+        bus.shutdown()
+    assert "plant emulator stopped: drive SWITCH_ON_DISABLED" in emulator.stop()
+    state = json.loads(emulator.state_file.read_text())
+    assert state["syncs"] == side.ticks and state["rx"]["crc_errors"] == 0
+
+
+def test_campaign_over_vcan0_equals_in_process_and_candump_agrees(
+        tmp_path: Path, shared_emulator: EmulatorProcess, in_process_quick: tuple[dict[str, Any], Path]) -> None:
+    local, local_out = in_process_quick
+    dump = Candump("vcan0", tmp_path / "candump.log")
+    remote = run_campaign(QUICK, load_station(str(_station(tmp_path, "vcan0"))), tmp_path / "vcan")
+    on_bus = dump.stop()
+    assert [r["metrics"] for r in remote["runs"]] == [r["metrics"] for r in local["runs"]]
+    for run in local["runs"]:
+        a = (local_out / run["dir"] / "signals.csv").read_bytes()
+        b = (tmp_path / "vcan" / run["dir"] / "signals.csv").read_bytes()
+        assert a == b, f"{run['dir']} differs between in-process and vcan0"
+    # candump saw every frame of each run in the bench's own raw log, in the same order
+    logged = [_key(f) for run in remote["runs"] for f in can.LogReader(str(tmp_path / "vcan" / run["dir"] / "can.log"))]
+    assert len(logged) > 10_000
+    seen = [_key(f) for f in on_bus]
+    start = seen.index(logged[0])
+    assert seen[start:start + len(logged)] == logged
+    outside = seen[:start] + seen[start + len(logged):]
+    emu_ids = {0x7DF, 0x7E0}  # the emulator's service port: reset and preset between runs, not part of a run
+    assert {frame_id for frame_id, _ in outside} <= emu_ids, sorted({hex(i) for i, _ in outside})
+
+
+def test_a_cangen_flood_changes_nothing_in_lock_step(
+        tmp_path: Path, shared_emulator: EmulatorProcess, in_process_quick: tuple[dict[str, Any], Path]) -> None:
+    local, _ = in_process_quick
+    flood = subprocess.Popen(["cangen", "vcan0", "-g", "2", "-I", "5A0", "-L", "8", "-D", "r"])  # 500 frames/s
+    try:
+        remote = run_campaign(QUICK, load_station(str(_station(tmp_path, "vcan0"))), tmp_path / "vcan")
+    finally:
+        flood.terminate()
+        flood.wait(timeout=10)
+    assert [r["metrics"] for r in remote["runs"]] == [r["metrics"] for r in local["runs"]]
+    meta = json.loads((tmp_path / "vcan" / remote["runs"][0]["dir"] / "meta.json").read_text())
+    assert meta["rx"]["unknown_frames"] > 100 and meta["rx"]["crc_errors"] == 0
+
+
+# ---- can-utils alone as the bench ---------------------------------------------------------------
+class Dbc:
+    """Frames built with cantools and a CRC written here, not with the project's codec."""
+
+    def __init__(self) -> None:
+        self.db = cantools.database.load_file(str(DBC_PATH))
+        self.counters: dict[str, int] = {}
+
+    @staticmethod
+    def crc8_sae_j1850(data: bytes) -> int:
+        crc = 0xFF
+        for byte in data:
+            crc ^= byte
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        return crc ^ 0xFF
+
+    def frame(self, name: str, corrupt_crc: bool = False, **values: float) -> str:
+        """``cansend`` syntax for ``name`` with the next alive counter and the E2E CRC."""
+        message = self.db.get_message_by_name(name)
+        signals = {s.name: 0 for s in message.signals}
+        signals.update(values)
+        if "COUNTER" in signals:
+            signals["COUNTER"] = self.counters[name] = (self.counters.get(name, -1) + 1) % 16
+        data = bytearray(message.encode(signals, strict=True))
+        if "CRC" in signals:
+            data_id = int(message.dbc.attributes["DataID"].value)
+            data[-1] = self.crc8_sae_j1850(bytes([data_id]) + bytes(data[:-1])) ^ (0x55 if corrupt_crc else 0)
+        return f"{message.frame_id:03X}#{data.hex().upper()}"
+
+
+def test_cansend_alone_enables_the_drive_and_moves_the_rudder(tmp_path: Path, emulator: EmulatorProcess) -> None:
+    dbc = Dbc()
+    frames = [dbc.frame("NMT", NmtCommand=1, NmtNodeId=0)]
+    # CiA-402: shutdown (6) -> switch on (7) -> enable operation (15); then 1500 rpm for 400 periods
+    controlwords = [0x06] * 3 + [0x07] * 3 + [0x0F] * 3 + [0x0F] * 400
+    for n, controlword in enumerate(controlwords):
+        frames.append(dbc.frame("SYNC", SyncCounter=n % 240 + 1))
+        velocity = 1500.0 if n >= 9 else 0.0
+        frames.append(dbc.frame("DRIVE_CMD", Controlword=controlword, ModeOfOperation=9, TargetVelocity=velocity))
+    frames.append(dbc.frame("DRIVE_CMD", corrupt_crc=True, Controlword=0x0F, ModeOfOperation=9, TargetVelocity=-3000.0))
+    script = tmp_path / "cansend.sh"
+    script.write_text("".join(f"cansend vcan0 {frame}\n" for frame in frames))
+    subprocess.run(["bash", "-e", str(script)], check=True, timeout=600)
+    emulator.stop()
+    state = json.loads(emulator.state_file.read_text())
+    assert state["syncs"] == len(controlwords)
+    assert state["drive_state"] == "OPERATION_ENABLED"
+    assert state["angle_deg"] > 1.0
+    assert state["rx"]["crc_errors"] == 1  # the last frame, its CRC flipped: rejected and counted
+    assert state["rx"]["counter_errors"] == 0 and state["rx"]["accepted"] >= len(frames) - 1
+
+
+def test_a_bad_crc_frame_during_a_run_is_rejected_and_counted(tmp_path: Path, emulator: EmulatorProcess) -> None:
+    campaign = tmp_path / "one.yaml"
+    campaign.write_text("name: one\ntests:\n  - name: hold\n    reference: {type: step, amplitude_deg: 1.0, at_s: 0.1}\n"
+                        "    duration_s: 60.0\ncontrollers:\n  - {name: pid, type: pid}\n")
+    out = tmp_path / "out"
+    bench = subprocess.Popen([sys.executable, "-m", "bench", "run", str(campaign), "--station", str(_station(tmp_path, "vcan0")),
+                              "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    signals = out / "hold" / "pid" / "realistic" / "signals.csv"
+    try:
+        _wait_for_rows(signals, 500, bench)
+        bad = Dbc().frame("ENCODER_ANGLE", corrupt_crc=True, Angle=45.0)
+        for _ in range(3):
+            subprocess.run(["cansend", "vcan0", bad], check=True, timeout=10)
+        _wait_for_rows(signals, 1500, bench)
+    finally:
+        bench.send_signal(2)
+        output, _ = bench.communicate(timeout=120)
+    meta = json.loads((signals.parent / "meta.json").read_text())
+    assert meta["rx"]["crc_errors"] == 3, output
+    assert meta["drive_final_state"] == "SWITCH_ON_DISABLED"
+    assert max(abs(a) for a in read_signals(signals)["angle_deg"]) < 1.5  # 45° never reached the controller
+
+
+def _wait_for_rows(path: Path, rows: int, process: subprocess.Popen[str], timeout_s: float = 180.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise AssertionError(f"bench ended early: {process.communicate()[0]}")
+        if path.exists() and path.read_text().count("\n") > rows:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{path} did not reach {rows} rows within {timeout_s} s")
+
+
+# ---- real time on vcan0 --------------------------------------------------------------------------
+REALTIME_PERIOD_S = 0.01  # 100 Hz: what User-Mode Linux (one CPU, slow system calls) holds; 200 Hz did not
+EMULATOR_TICK_S = "0.005"  # its default 1 ms realtime tick alone takes most of UML's one CPU
+
+
+def _realtime_run(tmp_path: Path, name: str, flood: bool) -> dict[str, Any]:
+    campaign = tmp_path / "rt.yaml"
+    campaign.write_text("name: rt\ntests:\n  - name: step\n    reference: {type: step, amplitude_deg: 2.0, at_s: 0.2}\n"
+                        "    duration_s: 3.0\ncontrollers:\n  - {name: pid, type: pid, params: {kp: 8.0, ki: 4.0}}\n")
+    emulator = EmulatorProcess(None, "--clock", "realtime", "--tick", EMULATOR_TICK_S, socketcan="vcan1")
+    cangen = subprocess.Popen(["cangen", "vcan1", "-g", "1", "-I", "5A0", "-L", "8", "-D", "r"]) if flood else None
+    try:
+        # the power meter's 20 ms age limit is below this period; the drive's 20 ms watchdog is unchanged
+        station = _station(tmp_path, "vcan1", clock="realtime", period_s=REALTIME_PERIOD_S,
+                           safety="{power_meter_max_age_s: 0.05}")
+        summary = run_campaign(load_campaign(str(campaign)), load_station(str(station)), tmp_path / name)
+    finally:
+        if cangen is not None:
+            cangen.terminate()
+            cangen.wait(timeout=10)
+        emulator.stop()
+    return json.loads((tmp_path / name / summary["runs"][0]["dir"] / "meta.json").read_text())
+
+
+def test_a_real_time_run_on_vcan_is_judged_on_overruns_and_reports_bus_load(tmp_path: Path, vcan: str) -> None:
+    quiet = _realtime_run(tmp_path, "quiet", flood=False)
+    flooded = _realtime_run(tmp_path, "flood", flood=True)
+    for meta in (quiet, flooded):
+        assert meta["outcome"] == "pass", meta["trip"]
+        assert meta["overruns"] <= 0.05 * meta["ticks_run"], (meta["overruns"], meta["ticks_run"])
+        assert meta["drive_final_state"] == "SWITCH_ON_DISABLED"
+    assert quiet["rx"]["unknown_frames"] == 0
+    assert flooded["rx"]["unknown_frames"] > 1000  # ≈1000 frames/s of id 0x5A0 for ≈4 s
+    # 1000 × 111-bit frames a second on 1 Mbit/s ≈ 11 % on top of the bench's own traffic
+    assert flooded["bus"]["load_pct"] > quiet["bus"]["load_pct"] + 5.0, (quiet["bus"], flooded["bus"])
