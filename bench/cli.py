@@ -17,7 +17,9 @@ import can
 from bench.config import load_campaign, load_station
 from bench.errors import BenchError
 from bench.loop import StopRequest
-from bench.progress import ProgressBar
+from bench.feed import LiveFeed, watch
+from bench.liveview import spawn_viewer
+from bench.progress import ProgressBar, Tee
 from bench.recorder import SignalRecorder
 from bench.runner import run_campaign
 from drivers.channel import Inbox
@@ -52,7 +54,21 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<time>-<campaign>)")
     run.add_argument("--preset", action="append", default=None, help="run on this preset instead of the campaign's (repeatable)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--live", action="store_true", help="open the live window (gui extra); its STOP button trips the run")
+    run.add_argument("--live-window", type=float, default=10.0, help="seconds the live plots show")
+    run.add_argument("--no-report", action="store_true", help="do not write report.html and the figures at the end")
     run.set_defaults(func=cmd_run)
+
+    live = sub.add_parser("live", help="live plots: watch a bus without running anything, or attach to a run's feed")
+    live.add_argument("--station", default="vcan", help="the bus to watch (passive: sends nothing)")
+    live.add_argument("--feed", default=None, help="attach a window to this running campaign's feed instead")
+    live.add_argument("--window", type=float, default=10.0, help="seconds shown, scrolling")
+    live.add_argument("--duration", type=float, default=None, help="stop watching after this many seconds")
+    live.set_defaults(func=cmd_live)
+
+    report = sub.add_parser("report", help="write report.html (self-contained) and PNG figures for a campaign folder")
+    report.add_argument("dir", type=Path, help="a campaign's output folder (holds summary.json)")
+    report.set_defaults(func=cmd_report)
 
     emulate = sub.add_parser("emulate", help="serve the plant emulator (same options as plant-emulator)", add_help=False)
     emulate.add_argument("rest", nargs=argparse.REMAINDER)
@@ -121,17 +137,76 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{dt.datetime.now():%Y%m%d-%H%M%S}-{campaign.name}"
     stop = StopRequest()
     plan_s = sum(t.duration_s for t in campaign.tests) * len(campaign.controllers) * len(campaign.presets) * campaign.repeats
-    progress = None if args.quiet else ProgressBar(plan_s)
+    bar = None if args.quiet else ProgressBar(plan_s)
+    feed = LiveFeed(station.period_s, stop) if args.live else None
+    if feed is not None:
+        viewer = spawn_viewer(feed.name, args.live_window)
+        print(f"bench: live feed {feed.name} (window pid {viewer.pid}; another window: bench live --feed {feed.name})", flush=True)
     wall0 = time.perf_counter()
     try:
         with _signals_stop(stop):
-            summary = run_campaign(campaign, station, out, stop=stop, progress=progress)
+            summary = run_campaign(campaign, station, out, stop=stop, progress=Tee(bar, feed), live=feed)
     finally:
-        if progress is not None:
-            progress.close()
+        if bar is not None:
+            bar.close()
+        if feed is not None:
+            feed.close()
     print_summary(summary)
     print(f"\n{len(summary['runs'])} runs in {time.perf_counter() - wall0:.1f} s; results in {out}/summary.json")
+    if not args.no_report:
+        _write_report(out)
     return exit_code(summary)
+
+
+def _write_report(out: Path) -> None:
+    """The report at the end of a run: skipped with one line where the gui extra (Qt) is missing."""
+    from bench.report import ReportUnavailable, write_report
+
+    try:
+        path = write_report(out)
+    except ReportUnavailable as error:
+        print(f"bench: no report: {error}", file=sys.stderr)
+        return
+    print(f"report: {path}")
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from bench.report import ReportUnavailable, write_report
+
+    try:
+        print(write_report(args.dir))
+    except ReportUnavailable as error:
+        raise BenchError(str(error)) from None
+    return EXIT_OK
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    if args.feed is not None:
+        from bench.liveview import main as view
+
+        return view([args.feed, "--window", str(args.window)])
+    station = load_station(args.station)
+    if station.emulator == "in_process":
+        raise BenchError(f"station {station.name} has an in-process emulator: nothing to watch on a shared bus (use bench run --live)")
+    codec = Codec(node_ids=station.nodes.as_codec_map())
+    inbox = Inbox(codec, [spec.name for spec in codec.messages])
+    bus = open_bus(station.bus.to_bus_config())
+    stop = StopRequest()
+    feed = LiveFeed(station.period_s, seconds=max(60.0, args.window))
+    feed.start(f"watching {station.bus.to_bus_config().describe()} (passive)")
+    viewer = spawn_viewer(feed.name, args.window)
+    print(f"bench live: watching {station.bus.to_bus_config().describe()}; feed {feed.name}; close the window or Ctrl-C to end", flush=True)
+    t0 = time.monotonic()
+    try:
+        with _signals_stop(stop):
+            watch(bus, inbox, feed, lambda: stop.reason is not None or viewer.poll() is not None
+                  or (args.duration is not None and time.monotonic() - t0 >= args.duration))
+    finally:
+        bus.shutdown()
+        feed.close()
+    if viewer.poll() is None:
+        viewer.terminate()
+    return EXIT_OK
 
 
 def exit_code(summary: dict[str, Any]) -> int:

@@ -75,13 +75,19 @@ class _Tripped(Exception):
 
 
 class StopRequest:
-    """Set from a signal handler; the loop polls it once per period (no exception mid-frame)."""
+    """Set from a signal handler or a STOP button; the loop polls it once per period (no exception mid-frame).
+
+    ``trip=True`` (the STOP button) ends the run as a safety trip ``operator_stop``; otherwise it is
+    an interruption. Either way the drive gets quick stop, then disable, and the campaign ends.
+    """
 
     def __init__(self) -> None:
         self.reason: str | None = None
+        self.trip = False
 
-    def request(self, reason: str) -> None:
-        self.reason = self.reason or reason
+    def request(self, reason: str, trip: bool = False) -> None:
+        if self.reason is None:
+            self.reason, self.trip = reason, trip
 
 
 class ControlLoop:
@@ -267,6 +273,8 @@ class ControlLoop:
     def _check_interrupt(self) -> None:
         if self.stop.reason is not None:
             self.result.stop_reason = self.stop.reason
+            if self.stop.trip:
+                raise _Tripped(Trip("operator_stop", self.stop.reason, self._now(), self._tick))
             raise _Interrupted()
 
     def _measure(self, now: float, require_enabled: bool) -> tuple[Measurement, Flag]:

@@ -61,3 +61,22 @@ class ProgressBar:
         if self.enabled:
             self.stream.write("\r" + " " * (shutil.get_terminal_size((100, 20)).columns - 1) + "\r")
             self.stream.flush()
+
+
+class Tee:
+    """Several progress listeners as one (the bar on the terminal and the live feed); None entries are skipped."""
+
+    def __init__(self, *listeners: object | None) -> None:
+        self.listeners = [listener for listener in listeners if listener is not None]
+
+    def start(self, label: str) -> None:
+        for listener in self.listeners:
+            listener.start(label)  # type: ignore[attr-defined]
+
+    def advance(self, run_time_s: float) -> None:
+        for listener in self.listeners:
+            listener.advance(run_time_s)  # type: ignore[attr-defined]
+
+    def finish_run(self, run_length_s: float) -> None:
+        for listener in self.listeners:
+            listener.finish_run(run_length_s)  # type: ignore[attr-defined]

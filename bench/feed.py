@@ -1,0 +1,215 @@
+"""The live feed: a fixed-size ring of the newest samples in shared memory, between a run and its viewers.
+
+The control loop (or ``bench live``'s bus listener) is the only writer: one row per period, a few
+microseconds, no allocation, no lock, no Qt. Viewers in other processes attach by name and copy
+what they draw on their own timer, so a window can neither slow the loop nor grow its memory, and
+closing or crashing it changes nothing in the run. The one thing a viewer writes is the STOP
+request, which the writer turns into a trip at its next period.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from multiprocessing import shared_memory
+from typing import Any
+
+import can
+import numpy as np
+
+from drivers import cia402
+from drivers.channel import Inbox
+from bench.loop import BASE_COLUMNS, DRIVE_STATES, Phase, StopRequest
+from bench.safety import Flag
+
+#: What a viewer plots, in this order (a subset of signals.csv's columns).
+COLUMNS = ("t_s", "ref_deg", "angle_deg", "error_deg", "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar")
+_FROM_ROW = tuple(BASE_COLUMNS.index(name) for name in COLUMNS)
+_PHASE, _STATE, _FLAGS, _OVERRUN = (BASE_COLUMNS.index(n) for n in ("phase", "drive_state", "safety_flags", "overrun"))
+
+# header slots (float64)
+_COUNT, _STOP, _FINISHED, _RUN_START, _RUN_INDEX, _RUN_TOTAL, _STATE_SLOT, _TRIPS, _OVERRUNS, _PHASE_SLOT, _PERIOD = range(11)
+_HEADER_SLOTS = 16
+_TEXT_BYTES = 256
+DEFAULT_SECONDS = 60.0
+
+
+class LiveFeed:
+    """The writer: creates the shared ring and fills it; also a :class:`bench.runner.Progress`.
+
+    :param stop: the run's stop request; a viewer's STOP button trips through it.
+    :param seconds: how much history the ring holds at ``period_s``.
+    """
+
+    def __init__(self, period_s: float, stop: StopRequest | None = None, seconds: float = DEFAULT_SECONDS,
+                 name: str | None = None) -> None:
+        self.capacity = max(16, int(round(seconds / period_s)))
+        size = 8 * (_HEADER_SLOTS + self.capacity * len(COLUMNS)) + _TEXT_BYTES
+        self._shm = shared_memory.SharedMemory(name=name or f"rudder-bench-{os.getpid()}", create=True, size=size)
+        self.name = self._shm.name
+        self._header, self._data, self._text = _views(self._shm.buf, self.capacity)
+        self._header[:] = 0.0
+        self._header[_PERIOD] = period_s
+        self._stop = stop
+        self._pick = _FROM_ROW
+        self._count = 0
+
+    # ---- the loop's side (per period) -----------------------------------------------------------
+    def __call__(self, *, phase: Phase, row: Sequence[float], **_: Any) -> None:
+        """One period's row (the runner's ``live`` hook)."""
+        pick = self._pick
+        self._data[self._count % self.capacity] = [row[i] for i in pick]
+        header = self._header
+        header[_STATE_SLOT] = row[_STATE]
+        header[_PHASE_SLOT] = phase
+        if row[_OVERRUN]:
+            header[_OVERRUNS] += 1
+        if int(row[_FLAGS]) & Flag.TRIPPED:
+            header[_TRIPS] += 1
+        self._count += 1
+        header[_COUNT] = self._count  # last: a reader never sees a row counted before it is written
+        if header[_STOP] and self._stop is not None:
+            self._stop.request("STOP button (live view)", trip=True)
+
+    # ---- Progress --------------------------------------------------------------------------------
+    def start(self, label: str) -> None:
+        """A run begins: ``label`` is "[i/N] test / controller / preset"."""
+        index, _, total = label.partition("]")[0].lstrip("[").partition("/")
+        self._header[_RUN_INDEX] = float(index) if index.isdigit() else 0
+        self._header[_RUN_TOTAL] = float(total) if total.isdigit() else 0
+        self._header[_RUN_START] = self._count
+        _write_text(self._text, label)
+
+    def advance(self, run_time_s: float) -> None:
+        pass
+
+    def finish_run(self, run_length_s: float) -> None:
+        pass
+
+    def close(self) -> None:
+        """Mark the feed finished and unlink it (attached viewers keep their mapping and the last picture)."""
+        self._header[_FINISHED] = 1.0
+        del self._header, self._data, self._text
+        self._shm.close()
+        self._shm.unlink()
+
+
+class FeedSnapshot:
+    """What a viewer draws: the current run's rows (oldest first) and the status line's figures."""
+
+    def __init__(self, data: np.ndarray, header: np.ndarray, label: str) -> None:
+        self.data = data
+        self.label = label
+        self.rows_written = int(header[_COUNT])
+        self.run_index, self.run_total = int(header[_RUN_INDEX]), int(header[_RUN_TOTAL])
+        state = int(header[_STATE_SLOT])
+        self.drive_state = DRIVE_STATES[state].name if 0 <= state < len(DRIVE_STATES) else "silent"
+        self.phase = Phase(int(header[_PHASE_SLOT])).name
+        self.trips, self.overruns = int(header[_TRIPS]), int(header[_OVERRUNS])
+        self.finished = bool(header[_FINISHED])
+        self.stop_requested = bool(header[_STOP])
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, COLUMNS.index(name)]
+
+
+class FeedReader:
+    """A viewer's side: attach by name, copy the newest rows, ask for STOP."""
+
+    def __init__(self, name: str) -> None:
+        self._shm = _attach(name)
+        cells = (self._shm.size - _TEXT_BYTES) // 8 - _HEADER_SLOTS
+        self.capacity = cells // len(COLUMNS)
+        self._header, self._data, self._text = _views(self._shm.buf, self.capacity)
+        self.period_s = float(self._header[_PERIOD])
+
+    def snapshot(self, seconds: float) -> FeedSnapshot:
+        """The last ``seconds`` of the current run (rows overwritten while copying are dropped)."""
+        header = self._header.copy()
+        count, run_start = int(header[_COUNT]), int(header[_RUN_START])
+        want = min(count - run_start, self.capacity, max(1, int(seconds / self.period_s)))
+        first = count - want
+        rows = self._data[np.arange(first, count) % self.capacity].copy()
+        overwritten = int(self._header[_COUNT]) - self.capacity - first  # the writer went on meanwhile
+        if overwritten > 0:
+            rows = rows[overwritten:]
+        return FeedSnapshot(rows, header, _read_text(self._text))
+
+    def request_stop(self) -> None:
+        self._header[_STOP] = 1.0
+
+    def close(self) -> None:
+        del self._header, self._data, self._text
+        self._shm.close()
+
+
+def _attach(name: str) -> shared_memory.SharedMemory:
+    """Attach without adopting: only the writer unlinks (Python < 3.13 has no ``track=False``)."""
+    from multiprocessing import resource_tracker
+
+    register = resource_tracker.register
+    resource_tracker.register = lambda name, rtype: None  # type: ignore[assignment]
+    try:
+        return shared_memory.SharedMemory(name=name, create=False)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no live feed {name!r} (is the run still going? `bench run --live` prints its name)") from None
+    finally:
+        resource_tracker.register = register
+
+
+def _views(buf: memoryview, capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    header = np.ndarray((_HEADER_SLOTS,), np.float64, buf, 0)
+    data = np.ndarray((capacity, len(COLUMNS)), np.float64, buf, 8 * _HEADER_SLOTS)
+    text = np.ndarray((_TEXT_BYTES,), np.uint8, buf, 8 * (_HEADER_SLOTS + capacity * len(COLUMNS)))
+    return header, data, text
+
+
+def _write_text(text: np.ndarray, value: str) -> None:
+    raw = value.encode("utf-8")[: _TEXT_BYTES - 1]
+    text[: len(raw)] = np.frombuffer(raw, np.uint8)
+    text[len(raw):] = 0
+
+
+def _read_text(text: np.ndarray) -> str:
+    return bytes(text).split(b"\0", 1)[0].decode("utf-8", "replace")
+
+
+def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, done: Callable[[], bool]) -> None:
+    """``bench live``: fill ``feed`` from a bus without sending anything, one row per ENCODER_ANGLE frame.
+
+    There is no reference here (nobody told us the test), so reference and error stay NaN; the
+    drive state comes from the statusword as the drive reports it.
+    """
+    nan = float("nan")
+    t0 = time.monotonic()
+    row = [nan] * len(BASE_COLUMNS)
+    index = {name: BASE_COLUMNS.index(name) for name in BASE_COLUMNS}
+    row[index["safety_flags"]] = row[index["overrun"]] = 0
+    while not done():
+        msg = bus.recv(0.05)
+        if msg is None:
+            continue
+        decoded = inbox.feed(msg, time.monotonic() - t0)
+        if decoded is None or decoded.spec.name != "ENCODER_ANGLE":
+            continue
+        row[index["t_s"]] = decoded_time = time.monotonic() - t0
+        row[index["angle_deg"]] = decoded.values["Angle"]
+        for message, signal, column in _WATCHED:
+            sample = inbox.latest(message)
+            row[index[column]] = sample.values[signal] if sample is not None else nan
+        status = inbox.latest("DRIVE_STATUS")
+        try:
+            state = cia402.decode_statusword(int(status.values["Statusword"])) if status is not None else None
+        except ValueError:
+            state = None
+        row[index["drive_state"]] = DRIVE_STATES.index(state) if state is not None else -1
+        feed(phase=Phase.RUN, t=decoded_time, row=row)
+
+
+_WATCHED = (
+    ("DRIVE_STATUS", "VelocityActual", "motor_speed_rpm"),
+    ("DRIVE_STATUS", "TorqueActual", "motor_torque_nm"),
+    ("PMETER_POWER", "Power", "power_w"),
+    ("PRESSURE", "P1", "p1_bar"),
+    ("PRESSURE", "P2", "p2_bar"),
+)

@@ -1,0 +1,150 @@
+"""The live window (pyqtgraph over PySide6, the ``gui`` extra): ``python -m bench.liveview FEED``.
+
+Reads a :mod:`bench.feed` ring on a ~30 Hz timer and never touches the bus or the loop. Plots
+scroll over the last ``--window`` seconds: angle with its reference, tracking error, motor speed,
+motor torque, electrical power, p1 and p2. The status line shows the run (i of N), the drive state,
+trips and overruns. STOP asks the writer to trip: quick stop, then disable, campaign ends.
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from bench.feed import FeedReader, FeedSnapshot
+
+REFRESH_MS = 33
+#: (title, unit, [(column, colour, legend)])
+PLOTS = (
+    ("rudder angle", "°", [("ref_deg", "#9e9e9e", "reference"), ("angle_deg", "#1f77b4", "angle")]),
+    ("tracking error", "°", [("error_deg", "#d62728", "error")]),
+    ("motor speed", "rpm", [("motor_speed_rpm", "#2ca02c", "speed")]),
+    ("motor torque", "N·m", [("motor_torque_nm", "#ff7f0e", "torque")]),
+    ("electrical power", "W", [("power_w", "#9467bd", "power")]),
+    ("chamber pressures", "bar", [("p1_bar", "#17becf", "p1"), ("p2_bar", "#8c564b", "p2")]),
+)
+
+
+def require_qt() -> None:
+    """Fail with the install line, not an ImportError, when the gui extra is missing."""
+    try:
+        import pyqtgraph  # noqa: F401
+        from PySide6 import QtWidgets  # noqa: F401
+    except ImportError as error:
+        raise SystemExit(f"bench: the live view needs the gui extra ({error}); pip install 'rudder-bench[gui]'") from None
+
+
+class LiveWindow:
+    """The window around one feed; ``refresh()`` is what the timer calls (tests call it directly)."""
+
+    def __init__(self, reader: FeedReader, window_s: float = 10.0) -> None:
+        import pyqtgraph as pg
+        from PySide6 import QtCore, QtWidgets
+
+        self.reader, self.window_s = reader, window_s
+        pg.setConfigOptions(antialias=False, background="w", foreground="k")
+        self.widget = QtWidgets.QWidget()
+        self.widget.setWindowTitle("rudder-bench live")
+        layout = QtWidgets.QVBoxLayout(self.widget)
+        top = QtWidgets.QHBoxLayout()
+        self.status = QtWidgets.QLabel("waiting for the first period…")
+        self.status.setStyleSheet("font-family: monospace; font-size: 12pt")
+        self.stop_button = QtWidgets.QPushButton("STOP")
+        self.stop_button.setStyleSheet("background: #c62828; color: white; font-weight: bold; font-size: 14pt; padding: 6px 24px")
+        self.stop_button.setToolTip("quick stop, then disable the drive; ends the campaign (as a safety trip)")
+        self.stop_button.clicked.connect(self.request_stop)
+        top.addWidget(self.status, 1)
+        top.addWidget(self.stop_button)
+        layout.addLayout(top)
+        graphics = pg.GraphicsLayoutWidget()
+        layout.addWidget(graphics, 1)
+        self.curves: dict[str, pg.PlotDataItem] = {}
+        first = None
+        for row, (title, unit, series) in enumerate(PLOTS):
+            plot = graphics.addPlot(row=row, col=0, title=title)
+            plot.setLabel("left", unit)
+            plot.showGrid(x=True, y=True, alpha=0.3)
+            plot.setClipToView(True)
+            plot.setDownsampling(auto=True, mode="peak")
+            if len(series) > 1:
+                plot.addLegend(offset=(5, 5))
+            for column, colour, legend in series:
+                self.curves[column] = plot.plot(pen=pg.mkPen(colour, width=2), name=legend)
+            if first is None:
+                first = plot
+            else:
+                plot.setXLink(first)
+        graphics.getItem(len(PLOTS) - 1, 0).setLabel("bottom", "time in run", "s")
+        self.widget.resize(1100, 1000)
+        self.timer = QtCore.QTimer()
+        self.timer.timeout.connect(self.refresh)
+        self.last: FeedSnapshot | None = None
+
+    def start(self) -> None:
+        self.widget.show()
+        self.timer.start(REFRESH_MS)
+
+    def refresh(self) -> FeedSnapshot:
+        snap = self.reader.snapshot(self.window_s)
+        if len(snap.data):
+            t = snap.column("t_s")
+            for column, curve in self.curves.items():
+                curve.setData(t, snap.column(column))
+        self.status.setText(_status_line(snap))
+        self.stop_button.setEnabled(not snap.finished and not snap.stop_requested)
+        self.last = snap
+        return snap
+
+    def request_stop(self) -> None:
+        self.reader.request_stop()
+        self.stop_button.setEnabled(False)
+        self.status.setText("STOP requested: quick stop, then disable…")
+
+    def grab(self, path: Path) -> None:
+        """The window as a PNG (for tests and the logbook)."""
+        if not self.widget.grab().save(str(path)):
+            raise OSError(f"could not write {path}")
+
+
+def _status_line(snap: FeedSnapshot) -> str:
+    if snap.rows_written == 0:
+        return "waiting for the first period…"
+    run = f"test {snap.run_index} of {snap.run_total}: {snap.label.partition('] ')[2]}" if snap.run_total else snap.label
+    state = "FINISHED" if snap.finished else snap.phase
+    return (f"{run}   |   {state}   |   drive {snap.drive_state}   |   trips {snap.trips}   |   overruns {snap.overruns}"
+            + ("   |   STOP requested" if snap.stop_requested else ""))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench live", description="Live plots of a running campaign or bus.")
+    parser.add_argument("feed", help="live feed name (printed by bench run --live)")
+    parser.add_argument("--window", type=float, default=10.0, help="seconds shown, scrolling")
+    args = parser.parse_args(argv)
+    require_qt()
+    from PySide6 import QtWidgets
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    try:
+        reader = FeedReader(args.feed)
+    except FileNotFoundError as error:
+        print(f"bench live: {error}", file=sys.stderr)
+        return 2
+    window = LiveWindow(reader, args.window)
+    window.start()
+    return int(app.exec())
+
+
+def spawn_viewer(feed_name: str, window_s: float) -> subprocess.Popen[bytes]:
+    """Open the window in its own process (its painting never competes with the loop for the GIL).
+
+    Its own session and no share of our stdout/stderr: Ctrl-C stops the run, not the window, and
+    the window outliving the run keeps no pipe of ours open.
+    """
+    require_qt()
+    return subprocess.Popen([sys.executable, "-m", "bench.liveview", feed_name, "--window", str(window_s)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

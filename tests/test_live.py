@@ -1,0 +1,142 @@
+"""The live feed, the live window (offscreen Qt) and its STOP button, against the real emulator."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.feed import COLUMNS, FeedReader, LiveFeed
+from bench.loop import BASE_COLUMNS, DRIVE_STATES, Phase, StopRequest
+from drivers.cia402 import State
+from tests.conftest import ROOT
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+
+def _row(t: float, angle: float) -> list[float]:
+    row = [0.0] * len(BASE_COLUMNS)
+    row[BASE_COLUMNS.index("t_s")] = t
+    row[BASE_COLUMNS.index("angle_deg")] = angle
+    row[BASE_COLUMNS.index("drive_state")] = DRIVE_STATES.index(State.OPERATION_ENABLED)
+    return row
+
+
+def test_the_ring_keeps_the_newest_rows_of_the_current_run_and_carries_stop() -> None:
+    stop = StopRequest()
+    feed = LiveFeed(0.001, stop, seconds=0.1)  # 100 rows
+    reader = FeedReader(feed.name)
+    try:
+        feed.start("[1/2] step / pid / realistic")
+        for i in range(50):
+            feed(phase=Phase.RUN, row=_row(i * 1e-3, 1.0))
+        feed.start("[2/2] sine / pid / realistic")
+        for i in range(250):
+            feed(phase=Phase.RUN, row=_row(i * 1e-3, float(i)))
+        snap = reader.snapshot(seconds=10.0)
+        assert len(snap.data) == 100  # the ring's size, not what was written
+        assert snap.column("angle_deg").tolist() == [float(i) for i in range(150, 250)]
+        assert (snap.run_index, snap.run_total, snap.label) == (2, 2, "[2/2] sine / pid / realistic")
+        assert snap.drive_state == "OPERATION_ENABLED" and snap.rows_written == 300
+        assert len(reader.snapshot(seconds=0.02).data) == 20
+        feed.start("[3/3] next")
+        assert len(reader.snapshot(seconds=10.0).data) == 0  # a new run starts an empty plot
+        assert stop.reason is None
+        reader.request_stop()
+        feed(phase=Phase.RUN, row=_row(0.0, 0.0))
+        assert stop.reason == "STOP button (live view)" and stop.trip
+    finally:
+        reader.close()
+        feed.close()
+    assert set(COLUMNS) <= set(BASE_COLUMNS)
+
+
+def test_attaching_to_a_missing_feed_says_so() -> None:
+    with pytest.raises(FileNotFoundError, match="no live feed 'rudder-bench-nope'"):
+        FeedReader("rudder-bench-nope")
+
+
+def _curve_pixels(path: Path, colour: str) -> int:
+    from PySide6 import QtGui
+
+    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format.Format_RGB32)
+    raw = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine() // 4, 4)[:, : image.width(), :3]
+    r, g, b = (int(colour[i:i + 2], 16) for i in (1, 3, 5))
+    target = np.array([b, g, r])  # BGRA in memory
+    return int((np.abs(raw.astype(int) - target).sum(axis=2) < 40).sum())
+
+
+def test_live_window_draws_a_running_campaign_and_its_stop_button_trips_it(tmp_path: Path) -> None:
+    pytest.importorskip("pyqtgraph")
+    from PySide6 import QtWidgets
+
+    from bench.liveview import LiveWindow
+
+    campaign = tmp_path / "long.yaml"
+    campaign.write_text("name: long\ntests:\n  - name: sine\n    reference: {type: sine, amplitude_deg: 5.0, frequency_hz: 0.5}\n"
+                        "    duration_s: 600.0\ncontrollers:\n  - {name: pid, type: pid}\n")
+    out = tmp_path / "out"
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen"}
+    bench = subprocess.Popen([sys.executable, "-m", "bench", "run", str(campaign), "--out", str(out), "--live", "--no-report"],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    assert bench.stdout is not None
+    first = bench.stdout.readline()
+    match = re.search(r"live feed (\S+) \(window pid (\d+)", first)
+    assert match, first
+    feed_name, viewer_pid = match.group(1), int(match.group(2))
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    try:
+        window = LiveWindow(FeedReader(feed_name), window_s=4.0)
+        window.widget.show()
+        deadline = time.monotonic() + 120
+        while (snap := window.refresh()).rows_written < 5000:  # 5 s of the run
+            app.processEvents()
+            assert time.monotonic() < deadline and bench.poll() is None, "the run did not reach 5 s"
+            time.sleep(0.05)
+        app.processEvents()
+        png = tmp_path / "live.png"
+        window.grab(png)
+        assert "test 1 of 1: sine / pid / realistic" in window.status.text() and "drive OPERATION_ENABLED" in window.status.text()
+        assert len(snap.data) >= 3900  # the last 4 s
+        assert _curve_pixels(png, "#1f77b4") > 500, "no angle curve in the grab"
+        assert _curve_pixels(png, "#9467bd") > 300, "no power curve in the grab"
+        window.stop_button.click()
+        output, _ = bench.communicate(timeout=120)
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+        try:
+            os.kill(viewer_pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    assert bench.returncode == 2, output
+    meta = json.loads((out / "sine" / "pid" / "realistic" / "meta.json").read_text())
+    assert meta["outcome"] == "trip" and meta["trip"]["reason"] == "operator_stop"
+    assert meta["drive_final_state"] == "SWITCH_ON_DISABLED"
+    assert meta["stop_reason"] == "STOP button (live view)"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] == "STOP button (live view)"
+
+
+def test_bench_live_watches_a_bus_passively(udp_port: int, tmp_path: Path) -> None:
+    from tests.conftest import EmulatorProcess
+
+    emulator = EmulatorProcess(udp_port, "--clock", "realtime")
+    try:
+        station = tmp_path / "watch.yaml"
+        station.write_text(f"name: watch\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
+                           "emulator: external\n")
+        result = subprocess.run([sys.executable, "-m", "bench", "live", "--station", str(station), "--duration", "1.5"],
+                                cwd=ROOT, capture_output=True, text=True, timeout=120, env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
+    finally:
+        output = emulator.stop()
+    assert result.returncode == 0, result.stderr
+    assert "bench live: watching udp_multicast:239.74.163.2" in result.stdout
+    assert "0 SYNCs" in output  # it sent nothing

@@ -1,0 +1,96 @@
+"""``bench report``: a self-contained HTML page and PNG figures, checked in headless Chromium."""
+from __future__ import annotations
+
+import base64
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.config import load_campaign, load_station
+from bench.runner import run_campaign
+from tests.conftest import ROOT
+
+CAMPAIGN = """name: report-test
+presets: [realistic]
+tests:
+  - name: step_pos
+    reference: {type: step, amplitude_deg: 5.0, at_s: 0.1}
+    duration_s: 0.8
+  - name: sine
+    reference: {type: sine, amplitude_deg: 2.0, frequency_hz: 0.5}
+    duration_s: 1.5
+controllers:
+  - {name: pid, type: pid, params: {kp: 8.0, ki: 4.0}}
+  - {name: ibac, type: ibac, params: {form: speed, friction: "%s"}}
+limits:
+  - {metric: max_error_deg, max: 5.5}
+""" % (ROOT / "bench" / "campaigns" / "friction" / "identified-realistic.yaml")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    pytest.importorskip("pyqtgraph")
+    folder = tmp_path_factory.mktemp("report")
+    campaign = folder / "campaign.yaml"
+    campaign.write_text(CAMPAIGN)
+    out = folder / "out"
+    run_campaign(load_campaign(str(campaign)), load_station(None), out)
+    result = subprocess.run([sys.executable, "-m", "bench", "report", str(out)], cwd=ROOT, capture_output=True, text=True,
+                            timeout=300, env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == str(out / "report.html")
+    return out
+
+
+def test_the_page_is_self_contained_with_every_figure_embedded(report: Path) -> None:
+    page = (report / "report.html").read_text()
+    links = re.findall(r'(?:src|href)="([^"]*)"', page)
+    assert links and all(link.startswith(("data:image/png;base64,", "#")) for link in links), links
+    assert "http://" not in page and "https://" not in page and "<script" not in page
+    images = [base64.b64decode(data) for data in re.findall(r'src="data:image/png;base64,([^"]+)"', page)]
+    figures = sorted((report / "figures").glob("*.png"))
+    assert [f.name for f in figures] == ["sine-realistic.png", "step_pos-realistic.png"]
+    assert sorted(images) == sorted(f.read_bytes() for f in figures)
+    assert all(image.startswith(b"\x89PNG\r\n\x1a\n") for image in images)
+    for needle in ("start of the step (dead zone)", "first reversal (flat top)", "baseline pid", "dead zone", "peak power",
+                   "sha256", "git revision", "python-can", "Limits", "max_error_deg", "pass"):
+        assert needle in page, needle
+    assert re.search(r'<span class="better">\(\+\d+ %\)</span>', page), "no improvement over the baseline shown"
+
+
+def _colour_pixels(path: Path, colour: str) -> int:
+    from PySide6 import QtGui
+
+    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format.Format_RGB32)
+    raw = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine() // 4, 4)[:, : image.width(), :3]
+    r, g, b = (int(colour[i:i + 2], 16) for i in (1, 3, 5))
+    return int((np.abs(raw.astype(int) - np.array([b, g, r])).sum(axis=2) < 60).sum())
+
+
+def test_the_page_renders_in_headless_chromium_without_console_errors(report: Path, tmp_path: Path) -> None:
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("CI=true and no chromium on PATH (.ci/run installs Debian's chromium)", pytrace=False)
+        pytest.skip("no chromium on PATH: apt-get install chromium")
+    shot = tmp_path / "report.png"
+    result = subprocess.run(
+        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars",
+         f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0", "--window-size=1500,3400",
+         f"--screenshot={shot}", (report / "report.html").as_uri()],
+        capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stderr[-2000:]
+    console = [line for line in result.stderr.splitlines() if "CONSOLE" in line or "Failed to load" in line or "net::ERR" in line]
+    assert console == [], console
+    assert shot.stat().st_size > 50_000
+    # both figures are on screen: each draws pid in blue and ibac in red, in four panels
+    assert _colour_pixels(shot, "#1f77b4") > 4000, "pid curves missing from the rendered page"
+    assert _colour_pixels(shot, "#d62728") > 4000, "ibac curves missing from the rendered page"
