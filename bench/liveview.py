@@ -8,6 +8,7 @@ trips and overruns. STOP asks the writer to trip: quick stop, then disable, camp
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -122,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=float, default=10.0, help="seconds shown, scrolling")
     args = parser.parse_args(argv)
     require_qt()
+    if hasattr(os, "nice"):
+        os.nice(10)  # the loop and the emulator win the CPU; a late frame of the plot costs nothing
     from PySide6 import QtWidgets
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
