@@ -13,6 +13,7 @@ from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
 from drivers.yamlconfig import ConfigError
 from plant_emulator.emulator import REALTIME_TICK_S, Emulator
+from plant_emulator.nodes import WATCHDOG_S
 from plant_emulator.faults import parse_fault
 from plant_emulator.params import load_preset, parameter_docs, shipped_presets
 
@@ -29,6 +30,8 @@ def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
     parser.add_argument("--sync-period", type=float, default=1e-3, help="plant time per SYNC in sync mode, s (the bench's period)")
     parser.add_argument("--tick", type=float, default=REALTIME_TICK_S,
                         help="realtime: plant step and cyclic-frame tick, s (coarser costs less CPU on slow hosts, e.g. User-Mode Linux)")
+    parser.add_argument("--watchdog", type=float, default=WATCHDOG_S,
+                        help="the drive's command timeout, s: no DRIVE_CMD for this long while powered faults it (0x8130)")
     parser.add_argument("--poll", action="store_true",
                         help="realtime: busy-poll the bus for the lowest answer latency (uses a whole core)")
     parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID", help="CANopen node ID, e.g. DRIVE=5")
@@ -68,7 +71,8 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
     except (ConfigError, DeviceError, ValueError) as error:
         print(f"plant-emulator: {error}", file=sys.stderr)
         return 2
-    emulator = Emulator(bus, preset, clock=args.clock, sync_period_s=args.sync_period, codec=codec, realtime_tick_s=args.tick)
+    emulator = Emulator(bus, preset, clock=args.clock, sync_period_s=args.sync_period, codec=codec,
+                        realtime_tick_s=args.tick, watchdog_s=args.watchdog)
     if faults:
         emulator.arm_faults(faults)
     stop_at = time.monotonic() + args.duration if args.duration else None

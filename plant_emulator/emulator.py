@@ -27,7 +27,7 @@ from drivers.channel import Inbox, Outbox
 from drivers.cia402 import State
 from drivers.protocol import Codec, MessageSpec, heartbeat_name
 from plant_emulator.faults import Fault, FaultInjector
-from plant_emulator.nodes import DriveNode, EncoderNode, NmtSlave, PowerMeterNode, PressureNode
+from plant_emulator.nodes import WATCHDOG_S, DriveNode, EncoderNode, NmtSlave, PowerMeterNode, PressureNode
 from plant_emulator.params import Preset, load_preset, shipped_presets
 from plant_emulator.plant import Plant
 
@@ -74,9 +74,11 @@ class Emulator:
         codec: Codec | None = None,
         extra_presets: Iterable[Preset] = (),
         realtime_tick_s: float = REALTIME_TICK_S,
+        watchdog_s: float = WATCHDOG_S,
     ) -> None:
         self.bus = bus
         self.realtime_tick_s = realtime_tick_s
+        self.watchdog_s = watchdog_s
         self.codec = codec or Codec()
         self.clock = clock
         self.sync_period_s = sync_period_s
@@ -110,7 +112,7 @@ class Emulator:
         self.plant = Plant(preset)
         ids = self.codec.node_ids
         seed = preset.sensors.seed
-        self.drive = DriveNode("DRIVE", ids["DRIVE"])
+        self.drive = DriveNode("DRIVE", ids["DRIVE"], watchdog_s=self.watchdog_s)
         self.encoder = EncoderNode("ENCODER", ids["ENCODER"], noise_deg=preset.sensors.angle_noise_deg,
                                    rng=np.random.default_rng(seed))
         self.pmeter = PowerMeterNode("PMETER", ids["PMETER"], noise_w=preset.sensors.power_noise_w,

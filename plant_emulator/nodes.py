@@ -24,7 +24,7 @@ from drivers.channel import (
 from drivers.cia402 import Command, State
 from plant_emulator.plant import Plant
 
-WATCHDOG_S = 0.020  # no valid DRIVE_CMD for this long while powered -> fault 0x8130
+WATCHDOG_S = 0.020  # default: no valid DRIVE_CMD for this long while powered -> fault 0x8130
 STANDSTILL_RPM = 10.0  # quick stop / fault reaction end when the motor is this slow
 ERROR_LIFE_GUARD = 0x8130
 
@@ -69,6 +69,7 @@ class NmtSlave:
 class DriveNode(NmtSlave):
     """The servo drive: CiA-402 state machine, CSV/CST modes, command watchdog, fault reaction."""
 
+    watchdog_s: float = WATCHDOG_S  # the drive's command timeout, a drive setting (as on a real drive)
     state: State = State.SWITCH_ON_DISABLED
     mode: int = 0
     target_velocity_rpm: float = 0.0
@@ -109,7 +110,7 @@ class DriveNode(NmtSlave):
     def supervise(self, plant: Plant, now: float) -> None:
         """Watchdog and the self-timed transitions; then set the plant's drive inputs."""
         if self.state.power_enabled and not self.state.faulted:
-            if self.last_command_time is None or now - self.last_command_time > WATCHDOG_S:
+            if self.last_command_time is None or now - self.last_command_time > self.watchdog_s:
                 self.fault(ERROR_LIFE_GUARD, now)
         slow = abs(plant.motor_speed_rpm) < STANDSTILL_RPM
         if self.state is State.QUICK_STOP_ACTIVE and slow:

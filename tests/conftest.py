@@ -49,9 +49,9 @@ def udp_port() -> int:
 class InProcessRig:
     """A bench-side bus and an emulator on one private lock-step channel."""
 
-    def __init__(self, codec: Codec, preset: str = "realistic", period_s: float = 1e-3) -> None:
+    def __init__(self, codec: Codec, preset: str = "realistic", period_s: float = 1e-3, **emulator: float) -> None:
         self.bus, self.peer = open_in_process_pair(f"test-{os.getpid()}-{next(_ports)}")
-        self.emulator = Emulator(self.peer, load_preset(preset), clock="sync", sync_period_s=period_s, codec=codec)
+        self.emulator = Emulator(self.peer, load_preset(preset), clock="sync", sync_period_s=period_s, codec=codec, **emulator)
         self.emulator.start()
 
     def close(self) -> None:
@@ -64,6 +64,18 @@ def rig(codec: Codec) -> Iterator[InProcessRig]:
     setup = InProcessRig(codec)
     yield setup
     setup.close()
+
+
+def station_file(tmp_path: Path, port: int | None = None, socketcan: str | None = None, **settings: object) -> Path:
+    """A station YAML for an external emulator on udp_multicast ``port`` or SocketCAN ``socketcan``.
+
+    ``settings`` become top-level keys (``clock="sync"``, ``safety="{stale_periods: 5}"``...).
+    """
+    bus = (f"{{interface: socketcan, channel: {socketcan}}}" if socketcan else
+           f"{{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {port}}}}}")
+    path = tmp_path / f"station-{socketcan or port}.yaml"
+    path.write_text(f"name: test-station\nbus: {bus}\nemulator: external\n" + "".join(f"{k}: {v}\n" for k, v in settings.items()))
+    return path
 
 
 def udp_bus(port: int) -> can.BusABC:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import can
 
@@ -78,3 +79,14 @@ class DriverSide:
 
         self.drive.goal = Goal.ENABLED
         return self.ticks_until(lambda: self.drive.state(self.now) is State.OPERATION_ENABLED, 50, mode=mode)
+
+
+def colour_pixels(path: Path, colour: str, tolerance: int = 60) -> int:
+    """How many pixels of a PNG are within ``tolerance`` (sum of |ΔR|+|ΔG|+|ΔB|) of ``colour`` ("#rrggbb")."""
+    import numpy as np
+    from PySide6 import QtGui
+
+    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format.Format_RGB32)
+    raw = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine() // 4, 4)[:, : image.width(), :3]
+    r, g, b = (int(colour[i:i + 2], 16) for i in (1, 3, 5))
+    return int((np.abs(raw.astype(int) - np.array([b, g, r])).sum(axis=2) < tolerance).sum())  # BGRA in memory

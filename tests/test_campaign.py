@@ -19,7 +19,7 @@ from bench.runner import run_campaign
 from drivers.cia402 import State
 from drivers.protocol import Codec
 from plant_emulator.emulator import EMU_REPORT
-from tests.conftest import ROOT, EmulatorProcess, udp_bus
+from tests.conftest import ROOT, EmulatorProcess, station_file, udp_bus
 
 QUICK = load_campaign("quick")
 
@@ -54,10 +54,7 @@ def test_lock_step_runs_are_repeatable_bit_for_bit(tmp_path: Path) -> None:
 
 
 def _udp_station(tmp_path: Path, port: int) -> Path:
-    path = tmp_path / "udp.yaml"
-    path.write_text(f"name: udp-test\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {port}}}}}\n"
-                    "clock: sync\nemulator: external\nresponse_timeout_s: 5.0\n")
-    return path
+    return station_file(tmp_path, port, clock="sync", response_timeout_s=5.0)
 
 
 def test_the_same_campaign_over_udp_multicast_gives_the_same_result(tmp_path: Path, emulator_process: EmulatorProcess) -> None:

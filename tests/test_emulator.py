@@ -64,6 +64,20 @@ def test_torque_mode(side: DriverSide) -> None:
     assert status.torque_nm == pytest.approx(3.0, abs=0.01)
 
 
+def test_the_watchdog_is_a_drive_setting(codec: Codec) -> None:
+    rig = InProcessRig(codec, watchdog_s=0.05)
+    try:
+        side = DriverSide(codec, rig.bus, rig.emulator.pump)
+        side.start_nodes()
+        side.tick()
+        side.enable()
+        silent = side.ticks_until(lambda: side.drive.state(side.now) is not State.OPERATION_ENABLED, 100, send_command=False)
+        assert 50 <= silent <= 52
+        assert rig.emulator.drive.error_code == ERROR_LIFE_GUARD
+    finally:
+        rig.close()
+
+
 def test_watchdog_faults_and_brakes_after_20_ms_without_commands(side: DriverSide, rig: InProcessRig) -> None:
     side.enable()
     for _ in range(200):

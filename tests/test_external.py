@@ -52,13 +52,11 @@ def test_bench_monitor_shows_a_live_bus(udp_port: int, tmp_path) -> None:  # typ
     import subprocess
     import sys
 
-    from tests.conftest import ROOT, EmulatorProcess
+    from tests.conftest import ROOT, EmulatorProcess, station_file
 
     emulator = EmulatorProcess(udp_port, "--clock", "realtime")
     try:
-        station = tmp_path / "mon.yaml"
-        station.write_text(f"name: mon\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
-                           "emulator: external\n")
+        station = station_file(tmp_path, udp_port)
         result = subprocess.run([sys.executable, "-m", "bench", "monitor", "--station", str(station), "--duration", "0.6"],
                                 cwd=ROOT, capture_output=True, text=True, timeout=120)
     finally:

@@ -16,7 +16,7 @@ from bench.config import load_campaign, load_station
 from bench.recorder import read_signals
 from bench.runner import run_campaign
 from plant_emulator.faults import FAULT_KINDS, parse_fault
-from tests.conftest import ROOT, EmulatorProcess
+from tests.conftest import ROOT, EmulatorProcess, station_file
 
 
 def test_the_fault_campaign_meets_every_policy(tmp_path: Path) -> None:
@@ -53,9 +53,7 @@ def test_fault_specs_from_the_command_line() -> None:
 
 def test_a_killed_emulator_process_trips_the_run_and_nothing_is_lost(tmp_path: Path, udp_port: int) -> None:
     emulator = EmulatorProcess(udp_port)
-    station = tmp_path / "udp.yaml"
-    station.write_text(f"name: udp\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
-                       "clock: sync\nemulator: external\nresponse_timeout_s: 0.2\n")
+    station = station_file(tmp_path, udp_port, clock="sync", response_timeout_s=0.2)
     campaign = tmp_path / "long.yaml"
     campaign.write_text("name: long\ntests:\n  - name: sine\n    reference: {type: sine, amplitude_deg: 3.0, frequency_hz: 0.5}\n"
                         "    duration_s: 300.0\ncontrollers:\n  - {name: pid, type: pid}\n")

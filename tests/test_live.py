@@ -10,13 +10,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from bench.feed import COLUMNS, FeedReader, LiveFeed
 from bench.loop import BASE_COLUMNS, DRIVE_STATES, Phase, StopRequest
 from drivers.cia402 import State
 from tests.conftest import ROOT
+from tests.helpers import colour_pixels
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
@@ -63,16 +63,6 @@ def test_attaching_to_a_missing_feed_says_so() -> None:
         FeedReader("rudder-bench-nope")
 
 
-def _curve_pixels(path: Path, colour: str) -> int:
-    from PySide6 import QtGui
-
-    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format.Format_RGB32)
-    raw = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine() // 4, 4)[:, : image.width(), :3]
-    r, g, b = (int(colour[i:i + 2], 16) for i in (1, 3, 5))
-    target = np.array([b, g, r])  # BGRA in memory
-    return int((np.abs(raw.astype(int) - target).sum(axis=2) < 40).sum())
-
-
 def test_live_window_draws_a_running_campaign_and_its_stop_button_trips_it(tmp_path: Path) -> None:
     pytest.importorskip("pyqtgraph")
     from PySide6 import QtWidgets
@@ -105,8 +95,8 @@ def test_live_window_draws_a_running_campaign_and_its_stop_button_trips_it(tmp_p
         window.grab(png)
         assert "test 1 of 1: sine / pid / realistic" in window.status.text() and "drive OPERATION_ENABLED" in window.status.text()
         assert len(snap.data) >= 3900  # the last 4 s
-        assert _curve_pixels(png, "#1f77b4") > 500, "no angle curve in the grab"
-        assert _curve_pixels(png, "#9467bd") > 300, "no power curve in the grab"
+        assert colour_pixels(png, "#1f77b4") > 500, "no angle curve in the grab"
+        assert colour_pixels(png, "#9467bd") > 300, "no power curve in the grab"
         window.stop_button.click()
         output, _ = bench.communicate(timeout=120)
     finally:
@@ -126,13 +116,11 @@ def test_live_window_draws_a_running_campaign_and_its_stop_button_trips_it(tmp_p
 
 
 def test_bench_live_watches_a_bus_passively(udp_port: int, tmp_path: Path) -> None:
-    from tests.conftest import EmulatorProcess
+    from tests.conftest import EmulatorProcess, station_file
 
     emulator = EmulatorProcess(udp_port, "--clock", "realtime")
     try:
-        station = tmp_path / "watch.yaml"
-        station.write_text(f"name: watch\nbus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
-                           "emulator: external\n")
+        station = station_file(tmp_path, udp_port)
         result = subprocess.run([sys.executable, "-m", "bench", "live", "--station", str(station), "--duration", "1.5"],
                                 cwd=ROOT, capture_output=True, text=True, timeout=120, env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
     finally:

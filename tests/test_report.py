@@ -9,12 +9,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from bench.config import load_campaign, load_station
 from bench.runner import run_campaign
 from tests.conftest import ROOT
+from tests.helpers import colour_pixels
 
 CAMPAIGN = """name: report-test
 presets: [realistic]
@@ -65,15 +65,6 @@ def test_the_page_is_self_contained_with_every_figure_embedded(report: Path) -> 
     assert re.search(r'<span class="better">\(\+\d+ %\)</span>', page), "no improvement over the baseline shown"
 
 
-def _colour_pixels(path: Path, colour: str) -> int:
-    from PySide6 import QtGui
-
-    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format.Format_RGB32)
-    raw = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine() // 4, 4)[:, : image.width(), :3]
-    r, g, b = (int(colour[i:i + 2], 16) for i in (1, 3, 5))
-    return int((np.abs(raw.astype(int) - np.array([b, g, r])).sum(axis=2) < 60).sum())
-
-
 def test_the_page_renders_in_headless_chromium_without_console_errors(report: Path, tmp_path: Path) -> None:
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
@@ -92,5 +83,5 @@ def test_the_page_renders_in_headless_chromium_without_console_errors(report: Pa
     assert console == [], console
     assert shot.stat().st_size > 50_000
     # both figures are on screen: each draws pid in blue and ibac in red, in four panels
-    assert _colour_pixels(shot, "#1f77b4") > 4000, "pid curves missing from the rendered page"
-    assert _colour_pixels(shot, "#d62728") > 4000, "ibac curves missing from the rendered page"
+    assert colour_pixels(shot, "#1f77b4") > 4000, "pid curves missing from the rendered page"
+    assert colour_pixels(shot, "#d62728") > 4000, "ibac curves missing from the rendered page"

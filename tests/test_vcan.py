@@ -27,7 +27,7 @@ from bench.runner import run_campaign
 from dbc import DBC_PATH
 from drivers.cia402 import Goal, State
 from drivers.protocol import Codec
-from tests.conftest import ROOT, EmulatorProcess
+from tests.conftest import ROOT, EmulatorProcess, station_file
 from tests.helpers import DriverSide
 
 pytestmark = pytest.mark.vcan
@@ -35,6 +35,7 @@ pytestmark = pytest.mark.vcan
 HOW = ("get one with 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0' "
        "(and can-utils), or run through '.ci/with-vcan.sh .venv/bin/python -m pytest -m vcan' (User-Mode Linux)")
 QUICK = load_campaign("quick")
+LOCKSTEP = {"clock": "sync", "response_timeout_s": 5.0}  # a station setting: wait long for SYNC answers in UML
 
 
 def _unavailable(reason: str) -> None:
@@ -72,14 +73,6 @@ def shared_emulator(vcan: str) -> Iterator[EmulatorProcess]:
     process = EmulatorProcess(None, socketcan=vcan)
     yield process
     process.stop()
-
-
-def _station(tmp_path: Path, channel: str, **extra: Any) -> Path:
-    lines = [f"name: vcan-test\nbus: {{interface: socketcan, channel: {channel}}}\nemulator: external\n"]
-    lines += [f"{key}: {value}\n" for key, value in {"clock": "sync", "response_timeout_s": 5.0, **extra}.items()]
-    path = tmp_path / f"station-{channel}.yaml"
-    path.write_text("".join(lines))
-    return path
 
 
 class Candump:
@@ -150,7 +143,8 @@ def test_campaign_over_vcan0_equals_in_process_and_candump_agrees(
         tmp_path: Path, shared_emulator: EmulatorProcess, in_process_quick: tuple[dict[str, Any], Path]) -> None:
     local, local_out = in_process_quick
     dump = Candump("vcan0", tmp_path / "candump.log")
-    remote = run_campaign(QUICK, load_station(str(_station(tmp_path, "vcan0"))), tmp_path / "vcan")
+    station = load_station(str(station_file(tmp_path, socketcan="vcan0", **LOCKSTEP)))
+    remote = run_campaign(QUICK, station, tmp_path / "vcan")
     on_bus = dump.stop()
     assert [r["metrics"] for r in remote["runs"]] == [r["metrics"] for r in local["runs"]]
     for run in local["runs"]:
@@ -173,7 +167,8 @@ def test_a_cangen_flood_changes_nothing_in_lock_step(
     local, _ = in_process_quick
     flood = subprocess.Popen(["cangen", "vcan0", "-g", "2", "-I", "5A0", "-L", "8", "-D", "r"])  # 500 frames/s
     try:
-        remote = run_campaign(QUICK, load_station(str(_station(tmp_path, "vcan0"))), tmp_path / "vcan")
+        station = load_station(str(station_file(tmp_path, socketcan="vcan0", **LOCKSTEP)))
+        remote = run_campaign(QUICK, station, tmp_path / "vcan")
     finally:
         flood.terminate()
         flood.wait(timeout=10)
@@ -240,8 +235,9 @@ def test_a_bad_crc_frame_during_a_run_is_rejected_and_counted(tmp_path: Path, em
     campaign.write_text("name: one\ntests:\n  - name: hold\n    reference: {type: step, amplitude_deg: 1.0, at_s: 0.1}\n"
                         "    duration_s: 60.0\ncontrollers:\n  - {name: pid, type: pid}\n")
     out = tmp_path / "out"
-    bench = subprocess.Popen([sys.executable, "-m", "bench", "run", str(campaign), "--station", str(_station(tmp_path, "vcan0")),
-                              "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    station = station_file(tmp_path, socketcan="vcan0", **LOCKSTEP)
+    bench = subprocess.Popen([sys.executable, "-m", "bench", "run", str(campaign), "--station", str(station), "--out", str(out)],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     signals = out / "hold" / "pid" / "realistic" / "signals.csv"
     try:
         _wait_for_rows(signals, 500, bench)
@@ -272,18 +268,22 @@ def _wait_for_rows(path: Path, rows: int, process: subprocess.Popen[str], timeou
 # ---- real time on vcan0 --------------------------------------------------------------------------
 REALTIME_PERIOD_S = 0.01  # 100 Hz: what User-Mode Linux (one CPU, slow system calls) holds; 200 Hz did not
 EMULATOR_TICK_S = "0.005"  # its default 1 ms realtime tick alone takes most of UML's one CPU
+# The drive's own command timeout, set as a rig engineer sets it for a slow loop: 5 periods. At the
+# default 20 ms (2 periods here) one UML stall of a process ends the run (seen once in four CI runs).
+DRIVE_WATCHDOG_S = "0.05"
 
 
 def _realtime_run(tmp_path: Path, name: str, flood: bool) -> dict[str, Any]:
     campaign = tmp_path / "rt.yaml"
     campaign.write_text("name: rt\ntests:\n  - name: step\n    reference: {type: step, amplitude_deg: 2.0, at_s: 0.2}\n"
                         "    duration_s: 3.0\ncontrollers:\n  - {name: pid, type: pid, params: {kp: 8.0, ki: 4.0}}\n")
-    emulator = EmulatorProcess(None, "--clock", "realtime", "--tick", EMULATOR_TICK_S, socketcan="vcan1")
+    emulator = EmulatorProcess(None, "--clock", "realtime", "--tick", EMULATOR_TICK_S, "--watchdog", DRIVE_WATCHDOG_S,
+                               socketcan="vcan1")
     cangen = subprocess.Popen(["cangen", "vcan1", "-g", "1", "-I", "5A0", "-L", "8", "-D", "r"]) if flood else None
     try:
-        # the power meter's 20 ms age limit is below this period; the drive's 20 ms watchdog is unchanged
-        station = _station(tmp_path, "vcan1", clock="realtime", period_s=REALTIME_PERIOD_S,
-                           safety="{power_meter_max_age_s: 0.05}")
+        # the power meter's 20 ms age limit is below this period
+        station = station_file(tmp_path, socketcan="vcan1", clock="realtime", period_s=REALTIME_PERIOD_S,
+                               safety="{power_meter_max_age_s: 0.05}")
         summary = run_campaign(load_campaign(str(campaign)), load_station(str(station)), tmp_path / name)
     finally:
         if cangen is not None:
