@@ -1,6 +1,7 @@
 """The live window (pyqtgraph over PySide6, the ``gui`` extra): ``python -m bench.liveview FEED``.
 
-Reads a :mod:`bench.feed` ring on a ~30 Hz timer and never touches the bus or the loop. Plots
+Reads a :mod:`bench.feed` ring on a ~30 Hz timer (slower where drawing would take more than
+``CPU_BUDGET`` of a core) and never touches the bus or the loop. Plots
 scroll over the last ``--window`` seconds: angle with its reference, tracking error, motor speed,
 motor torque, electrical power, p1 and p2. The status line shows the run (i of N), the drive state,
 trips and overruns. STOP asks the writer to trip: quick stop, then disable, campaign ends.
@@ -11,11 +12,14 @@ import argparse
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from bench.feed import FeedReader, FeedSnapshot
 
-REFRESH_MS = 33
+REFRESH_MS = 33  # about 30 Hz where the machine can draw that
+SLOWEST_MS = 500
+CPU_BUDGET = 0.2  # share of one core the window may take; painting in software costs 25-60 ms a frame on a VM
 #: (title, unit, [(column, colour, legend)])
 PLOTS = (
     ("rudder angle", "°", [("ref_deg", "#9e9e9e", "reference"), ("angle_deg", "#1f77b4", "angle")]),
@@ -79,12 +83,31 @@ class LiveWindow:
         graphics.getItem(len(PLOTS) - 1, 0).setLabel("bottom", "time in run", "s")
         self.widget.resize(1100, 1000)
         self.timer = QtCore.QTimer()
-        self.timer.timeout.connect(self.refresh)
+        self.timer.timeout.connect(self._on_timer)
         self.last: FeedSnapshot | None = None
+        self._clock = (time.monotonic(), time.process_time())
 
     def start(self) -> None:
         self.widget.show()
         self.timer.start(REFRESH_MS)
+
+    def _on_timer(self) -> None:
+        """Refresh, and slow the timer down when drawing takes more than its share of a core.
+
+        The window shares the machine with the loop (and, on a desk, the emulator): it must
+        not be what makes a period late. Its CPU share since the last tick steers the interval
+        between REFRESH_MS and SLOWEST_MS.
+        """
+        wall, cpu = time.monotonic(), time.process_time()
+        share = (cpu - self._clock[1]) / max(wall - self._clock[0], 1e-6)
+        self._clock = (wall, cpu)
+        interval = self.timer.interval()
+        if share > CPU_BUDGET:
+            interval = min(SLOWEST_MS, int(interval * 1.5) + 1)
+        elif share < CPU_BUDGET / 2:
+            interval = max(REFRESH_MS, int(interval / 1.2))
+        self.timer.setInterval(interval)
+        self.refresh()
 
     def refresh(self) -> FeedSnapshot:
         snap = self.reader.snapshot(self.window_s)
