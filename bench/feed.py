@@ -1,7 +1,7 @@
 """The live feed: a fixed-size ring of the newest samples in shared memory, between a run and its viewers.
 
-The control loop (or ``bench live``'s bus listener) is the only writer: one row per period, a few
-microseconds, no allocation, no lock, no Qt. Viewers in other processes attach by name and copy
+The control loop (or ``bench live``'s bus listener) is the only writer: one row per period, about
+3 µs, no lock, no Qt. Viewers in other processes attach by name and copy
 what they draw on their own timer, so a window can neither slow the loop nor grow its memory, and
 closing or crashing it changes nothing in the run. The one thing a viewer writes is the STOP
 request, which the writer turns into a trip at its next period.
@@ -35,7 +35,7 @@ DEFAULT_SECONDS = 60.0
 
 
 class LiveFeed:
-    """The writer: creates the shared ring and fills it; also a :class:`bench.runner.Progress`.
+    """The writer: creates the shared ring and fills it; also a :class:`bench.progress.Progress`.
 
     :param stop: the run's stop request; a viewer's STOP button trips through it.
     :param seconds: how much history the ring holds at ``period_s``.
@@ -51,14 +51,12 @@ class LiveFeed:
         self._header[:] = 0.0
         self._header[_PERIOD] = period_s
         self._stop = stop
-        self._pick = _FROM_ROW
         self._count = 0
 
     # ---- the loop's side (per period) -----------------------------------------------------------
     def __call__(self, *, phase: Phase, row: Sequence[float], **_: Any) -> None:
         """One period's row (the runner's ``live`` hook)."""
-        pick = self._pick
-        self._data[self._count % self.capacity] = [row[i] for i in pick]
+        self._data[self._count % self.capacity] = [row[i] for i in _FROM_ROW]
         header = self._header
         header[_STATE_SLOT] = row[_STATE]
         header[_PHASE_SLOT] = phase
@@ -192,7 +190,8 @@ def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, done: Callable[[], bool
         decoded = inbox.feed(msg, time.monotonic() - t0)
         if decoded is None or decoded.spec.name != "ENCODER_ANGLE":
             continue
-        row[index["t_s"]] = decoded_time = time.monotonic() - t0
+        now = time.monotonic() - t0
+        row[index["t_s"]] = now
         row[index["angle_deg"]] = decoded.values["Angle"]
         for message, signal, column in _WATCHED:
             sample = inbox.latest(message)
@@ -203,7 +202,7 @@ def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, done: Callable[[], bool
         except ValueError:
             state = None
         row[index["drive_state"]] = DRIVE_STATES.index(state) if state is not None else -1
-        feed(phase=Phase.RUN, t=decoded_time, row=row)
+        feed(phase=Phase.RUN, t=now, row=row)
 
 
 _WATCHED = (

@@ -8,7 +8,17 @@ from __future__ import annotations
 import shutil
 import sys
 import time
-from typing import TextIO
+from typing import Protocol, TextIO
+
+
+class Progress(Protocol):
+    """Told what runs and how far it got: the terminal bar, the live feed."""
+
+    def start(self, label: str) -> None: ...
+
+    def advance(self, run_time_s: float) -> None: ...
+
+    def finish_run(self, run_length_s: float) -> None: ...
 
 
 class ProgressBar:
@@ -66,17 +76,17 @@ class ProgressBar:
 class Tee:
     """Several progress listeners as one (the bar on the terminal and the live feed); None entries are skipped."""
 
-    def __init__(self, *listeners: object | None) -> None:
+    def __init__(self, *listeners: Progress | None) -> None:
         self.listeners = [listener for listener in listeners if listener is not None]
 
     def start(self, label: str) -> None:
         for listener in self.listeners:
-            listener.start(label)  # type: ignore[attr-defined]
+            listener.start(label)
 
     def advance(self, run_time_s: float) -> None:
         for listener in self.listeners:
-            listener.advance(run_time_s)  # type: ignore[attr-defined]
+            listener.advance(run_time_s)
 
     def finish_run(self, run_length_s: float) -> None:
         for listener in self.listeners:
-            listener.finish_run(run_length_s)  # type: ignore[attr-defined]
+            listener.finish_run(run_length_s)

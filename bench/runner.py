@@ -20,13 +20,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from bench import controllers, metrics, references
 from bench.clock import RealtimeClock, SimClock
 from bench.config import CampaignConfig, CampaignTest, ControllerSpec, StationConfig, resolve_preset
 from bench.controllers.base import ControllerContext
 from bench.loop import BASE_COLUMNS, ControlLoop, Outcome, Phase, RunResult, StopRequest
+from bench.progress import Progress
 from bench.recorder import SignalRecorder, TraceConverter, TraceRecorder, read_signals
 from bench.rig import Rig
 from bench.safety import SafetyLayer
@@ -35,16 +36,6 @@ from bench.errors import BenchError
 from drivers.errors import DeviceError
 from plant_emulator.emulator import EMU_SELECT_PRESET, EMU_DONE
 from plant_emulator.params import Preset, load_preset
-
-class Progress(Protocol):
-    """Told what runs and how far it got (bench.progress.ProgressBar is one)."""
-
-    def start(self, label: str) -> None: ...
-
-    def advance(self, run_time_s: float) -> None: ...
-
-    def finish_run(self, run_length_s: float) -> None: ...
-
 
 @dataclass
 class RunRecord:

@@ -268,9 +268,12 @@ def _wait_for_rows(path: Path, rows: int, process: subprocess.Popen[str], timeou
 # ---- real time on vcan0 --------------------------------------------------------------------------
 REALTIME_PERIOD_S = 0.01  # 100 Hz: what User-Mode Linux (one CPU, slow system calls) holds; 200 Hz did not
 EMULATOR_TICK_S = "0.005"  # its default 1 ms realtime tick alone takes most of UML's one CPU
-# The drive's own command timeout, set as a rig engineer sets it for a slow loop: 5 periods. At the
-# default 20 ms (2 periods here) one UML stall of a process ends the run (seen once in four CI runs).
-DRIVE_WATCHDOG_S = "0.05"
+# UML stops a process for 20-40 ms now and then (one CPU, every system call a trap to the host): at the
+# default limits (drive watchdog 20 ms, stale after 3 periods) one such stall ended one CI run in two. This
+# test judges timing by the share of late periods, so the station and the drive get stall-proof limits,
+# set as a rig engineer would for a slow host; the limits themselves are tested in test_faults/test_safety.
+DRIVE_WATCHDOG_S = "0.2"
+UML_SAFETY = "{stale_periods: 10, power_meter_max_age_s: 0.1}"
 
 
 def _realtime_run(tmp_path: Path, name: str, flood: bool) -> dict[str, Any]:
@@ -281,9 +284,7 @@ def _realtime_run(tmp_path: Path, name: str, flood: bool) -> dict[str, Any]:
                                socketcan="vcan1")
     cangen = subprocess.Popen(["cangen", "vcan1", "-g", "1", "-I", "5A0", "-L", "8", "-D", "r"]) if flood else None
     try:
-        # the power meter's 20 ms age limit is below this period
-        station = station_file(tmp_path, socketcan="vcan1", clock="realtime", period_s=REALTIME_PERIOD_S,
-                               safety="{power_meter_max_age_s: 0.05}")
+        station = station_file(tmp_path, socketcan="vcan1", clock="realtime", period_s=REALTIME_PERIOD_S, safety=UML_SAFETY)
         summary = run_campaign(load_campaign(str(campaign)), load_station(str(station)), tmp_path / name)
     finally:
         if cangen is not None:
