@@ -8,6 +8,7 @@ request, which the writer turns into a trip at its next period.
 """
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -32,6 +33,7 @@ _COUNT, _STOP, _FINISHED, _RUN_START, _RUN_INDEX, _RUN_TOTAL, _STATE_SLOT, _TRIP
 _HEADER_SLOTS = 16
 _TEXT_BYTES = 256
 DEFAULT_SECONDS = 60.0
+_serials = itertools.count(1)
 
 
 class LiveFeed:
@@ -45,7 +47,7 @@ class LiveFeed:
                  name: str | None = None) -> None:
         self.capacity = max(16, int(round(seconds / period_s)))
         size = 8 * (_HEADER_SLOTS + self.capacity * len(COLUMNS)) + _TEXT_BYTES
-        self._shm = shared_memory.SharedMemory(name=name or f"rudder-bench-{os.getpid()}", create=True, size=size)
+        self._shm = shared_memory.SharedMemory(name=name or f"rudder-bench-{os.getpid()}-{next(_serials)}", create=True, size=size)
         self.name = self._shm.name
         self._header, self._data, self._text = _views(self._shm.buf, self.capacity)
         self._header[:] = 0.0

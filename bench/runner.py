@@ -216,6 +216,7 @@ def run_one(
     if test.expect is not None and outcome in (Outcome.PASS, Outcome.TRIP, Outcome.FAIL):
         outcome = Outcome.PASS if fault_report["expectation_met"] else Outcome.FAIL
     meta.update(_result_meta(result, rig, loop, outcome, len(signals["t_s"]), int(run_rows.sum())))
+    meta["overruns_in_test"] = int(signals["overrun"][run_rows].sum())  # startup and enable left out
     meta.update(fault_report)
     if connection.emulator is not None and connection.emulator.injector is not None:
         meta["faults_injected"] = connection.emulator.injector.injected

@@ -73,6 +73,8 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
         return 2
     emulator = Emulator(bus, preset, clock=args.clock, sync_period_s=args.sync_period, codec=codec,
                         realtime_tick_s=args.tick, watchdog_s=args.watchdog)
+    if args.interface == "socketcan":
+        bus.set_filters(emulator.can_filters())  # in the kernel: unrelated traffic never wakes us
     if faults:
         emulator.arm_faults(faults)
     stop_at = time.monotonic() + args.duration if args.duration else None

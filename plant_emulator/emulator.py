@@ -34,6 +34,7 @@ from plant_emulator.plant import Plant
 log = logging.getLogger(__name__)
 
 ClockMode = Literal["sync", "realtime"]
+LISTENS_TO = ("DRIVE_CMD", "SYNC", "NMT", "EMU_CONTROL")
 REALTIME_TICK_S = 1e-3  # default realtime tick: plant step, cyclic frames and watchdog checks
 EMU_RESET: Final = 1
 EMU_SELECT_PRESET: Final = 2
@@ -84,7 +85,7 @@ class Emulator:
         self.sync_period_s = sync_period_s
         self._presets = {preset_hash(p.name): p for p in (preset, *extra_presets)}
         self._build(preset)
-        self.inbox = Inbox(self.codec, ("DRIVE_CMD", "SYNC", "NMT", "EMU_CONTROL"))
+        self.inbox = Inbox(self.codec, LISTENS_TO)
         self.outboxes = {node.name: Outbox(self.codec, bus, node.name) for node in (*self.nodes, _SERVICE)}
         self._own_ids = frozenset().union(*(self.codec.ids_sent_by(n.name) for n in (*self.nodes, _SERVICE)))
         self._values: dict[str, Callable[[], dict[str, float]]] = {
@@ -318,10 +319,15 @@ class Emulator:
             if time.monotonic() - deadline > 0.1:  # stalled (machine suspended): resynchronise
                 deadline = time.monotonic() + tick
 
+    def can_filters(self) -> list[dict[str, int | bool]]:
+        """python-can receive filters for what the emulator listens to: on SocketCAN the kernel drops the
+        rest, so a flood of other ids costs the emulator nothing (it cost a whole CPU inside UML)."""
+        return [{"can_id": self.codec.spec(name).frame_id, "can_mask": 0x7FF, "extended": False} for name in LISTENS_TO]
+
     def describe(self) -> str:
         lines = [f"plant emulator: preset {self.preset.name}, clock {self.clock}, SYNC period {self.sync_period_s * 1e3:g} ms"]
         for node in self.nodes:
             sent = ", ".join(f"{s.name} 0x{s.frame_id:03X}" for s in self.codec.sent_by(node.name))
             lines.append(f"  node {node.node_id} {node.name}: {sent}")
-        lines.append("  listens to: NMT 0x000, SYNC 0x080, DRIVE_CMD 0x201")
+        lines.append("  listens to: " + ", ".join(f"{name} 0x{self.codec.spec(name).frame_id:03X}" for name in LISTENS_TO))
         return "\n".join(lines)

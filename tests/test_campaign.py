@@ -37,6 +37,7 @@ def test_quick_campaign_in_lock_step(tmp_path: Path) -> None:
     assert meta["outcome"] == "pass" and meta["drive_final_state"] == "SWITCH_ON_DISABLED"
     assert meta["dbc"]["sha256"] and meta["versions"]["python-can"] and meta["run_rows_on_disk"] == 1000
     assert meta["rx"]["crc_errors"] == 0 and meta["rx"]["accepted"] > 4000
+    assert meta["overruns_in_test"] == 0 and meta["bus"]["frames"] > 5000 and meta["bus"]["load_pct"] > 0
     signals = read_signals(run_dir / "signals.csv")
     assert signals["angle_deg"][-1] == pytest.approx(2.0, abs=0.1)
     frames = list(can.LogReader(str(run_dir / "can.log")))

@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bench.feed import COLUMNS, FeedReader, LiveFeed
 from bench.loop import BASE_COLUMNS, DRIVE_STATES, Phase, StopRequest
@@ -56,6 +58,29 @@ def test_the_ring_keeps_the_newest_rows_of_the_current_run_and_carries_stop() ->
         reader.close()
         feed.close()
     assert set(COLUMNS) <= set(BASE_COLUMNS)
+
+
+@settings(max_examples=60, deadline=None)
+@given(runs=st.lists(st.integers(0, 400), min_size=1, max_size=5), capacity_s=st.sampled_from([0.016, 0.05, 0.2]),
+       seconds=st.floats(0.001, 1.0))
+def test_a_snapshot_is_always_the_newest_rows_of_the_current_run_in_order(runs: list[int], capacity_s: float,
+                                                                         seconds: float) -> None:
+    feed = LiveFeed(0.001, seconds=capacity_s)
+    reader = FeedReader(feed.name)
+    try:
+        serial = 0
+        for index, rows in enumerate(runs, 1):
+            feed.start(f"[{index}/{len(runs)}] t / c / p")
+            for _ in range(rows):
+                serial += 1
+                feed(phase=Phase.RUN, row=_row(serial * 1e-3, float(serial)))
+        snap = reader.snapshot(seconds)
+        expected = min(runs[-1], feed.capacity, max(1, int(seconds / 0.001)))
+        assert snap.column("angle_deg").tolist() == [float(v) for v in range(serial - expected + 1, serial + 1)]
+        assert snap.rows_written == serial and snap.run_index == len(runs)
+    finally:
+        reader.close()
+        feed.close()
 
 
 def test_attaching_to_a_missing_feed_says_so() -> None:

@@ -85,3 +85,10 @@ def test_the_page_renders_in_headless_chromium_without_console_errors(report: Pa
     # both figures are on screen: each draws pid in blue and ibac in red, in four panels
     assert colour_pixels(shot, "#1f77b4") > 4000, "pid curves missing from the rendered page"
     assert colour_pixels(shot, "#d62728") > 4000, "ibac curves missing from the rendered page"
+
+
+def test_a_folder_without_a_campaign_is_a_one_line_error(tmp_path: Path) -> None:
+    result = subprocess.run([sys.executable, "-m", "bench", "report", str(tmp_path)], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"bench: {tmp_path / 'summary.json'}: no such file (is {tmp_path} a campaign's output folder?)"
