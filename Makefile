@@ -1,6 +1,6 @@
 # rudder-bench: the two commands a new user needs, and a few more.
 #   make demo   install into .venv and run the paper campaign on the embedded emulator
-#   make test   install into .venv and run the whole test suite (what .ci/run calls)
+#   make test   install into .venv and run the test suite (.ci/run calls it, then make test-vcan)
 #   make test-vcan   the SocketCAN tests on a real vcan0 (host vcan, or User-Mode Linux fetched by .ci/with-vcan.sh)
 #   make faults / make robustness   the fault campaign / the robustness sweep, each with its summary.md
 PYTHON ?= python3
