@@ -14,7 +14,7 @@ from typing import Any, Iterator
 
 import can
 
-from bench.config import load_campaign, load_station
+from bench.config import StationConfig, load_campaign, load_station
 from bench.errors import BenchError
 from bench.loop import StopRequest
 from bench.feed import LiveFeed, watch
@@ -185,17 +185,13 @@ def cmd_live(args: argparse.Namespace) -> int:
         from bench.liveview import main as view
 
         return view([args.feed, "--window", str(args.window)])
-    station = load_station(args.station)
-    if station.emulator == "in_process":
-        raise BenchError(f"station {station.name} has an in-process emulator: nothing to watch on a shared bus (use bench run --live)")
-    codec = Codec(node_ids=station.nodes.as_codec_map())
-    inbox = Inbox(codec, [spec.name for spec in codec.messages])
-    bus = open_bus(station.bus.to_bus_config())
+    station, inbox, bus = _listen(args.station)
+    where = station.bus.to_bus_config().describe()
     stop = StopRequest()
     feed = LiveFeed(station.period_s, seconds=max(60.0, args.window))
-    feed.start(f"watching {station.bus.to_bus_config().describe()} (passive)")
+    feed.start(f"watching {where} (passive)")
     viewer = spawn_viewer(feed.name, args.window)
-    print(f"bench live: watching {station.bus.to_bus_config().describe()}; feed {feed.name}; close the window or Ctrl-C to end", flush=True)
+    print(f"bench live: watching {where}; feed {feed.name}; close the window or Ctrl-C to end", flush=True)
     t0 = time.monotonic()
     try:
         with _signals_stop(stop):
@@ -252,14 +248,18 @@ def _pct(value: float | None) -> str:
     return f"{value:+.1f} %" if value is not None else "n/a"
 
 
-def cmd_monitor(args: argparse.Namespace) -> int:
-    station = load_station(args.station)
+def _listen(station_name: str) -> tuple[StationConfig, Inbox, can.BusABC]:
+    """A passive listener on a station's bus (bench monitor, bench live): every message decoded, nothing sent."""
+    station = load_station(station_name)
     if station.emulator == "in_process":
         raise BenchError(f"station {station.name} has an in-process emulator: nothing to watch on a shared bus")
     codec = Codec(node_ids=station.nodes.as_codec_map())
-    listen = [spec.name for spec in codec.messages]
-    inbox = Inbox(codec, listen)
-    bus = open_bus(station.bus.to_bus_config())
+    inbox = Inbox(codec, [spec.name for spec in codec.messages])
+    return station, inbox, open_bus(station.bus.to_bus_config())
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    _, inbox, bus = _listen(args.station)
     stop = StopRequest()
     tty = sys.stdout.isatty()
     t0 = time.monotonic()

@@ -26,7 +26,7 @@ from bench.safety import Flag
 #: What a viewer plots, in this order (a subset of signals.csv's columns).
 COLUMNS = ("t_s", "ref_deg", "angle_deg", "error_deg", "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar")
 _FROM_ROW = tuple(BASE_COLUMNS.index(name) for name in COLUMNS)
-_PHASE, _STATE, _FLAGS, _OVERRUN = (BASE_COLUMNS.index(n) for n in ("phase", "drive_state", "safety_flags", "overrun"))
+_STATE, _FLAGS, _OVERRUN = (BASE_COLUMNS.index(n) for n in ("drive_state", "safety_flags", "overrun"))
 
 # header slots (float64)
 _COUNT, _STOP, _FINISHED, _RUN_START, _RUN_INDEX, _RUN_TOTAL, _STATE_SLOT, _TRIPS, _OVERRUNS, _PHASE_SLOT, _PERIOD = range(11)
@@ -189,10 +189,10 @@ def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, done: Callable[[], bool
         msg = bus.recv(0.05)
         if msg is None:
             continue
-        decoded = inbox.feed(msg, time.monotonic() - t0)
+        now = time.monotonic() - t0
+        decoded = inbox.feed(msg, now)
         if decoded is None or decoded.spec.name != "ENCODER_ANGLE":
             continue
-        now = time.monotonic() - t0
         row[index["t_s"]] = now
         row[index["angle_deg"]] = decoded.values["Angle"]
         for message, signal, column in _WATCHED:

@@ -84,7 +84,6 @@ class LiveWindow:
         self.widget.resize(1100, 1000)
         self.timer = QtCore.QTimer()
         self.timer.timeout.connect(self._on_timer)
-        self.last: FeedSnapshot | None = None
         self._clock = (time.monotonic(), time.process_time())
 
     def start(self) -> None:
@@ -117,7 +116,6 @@ class LiveWindow:
                 curve.setData(t, snap.column(column))
         self.status.setText(_status_line(snap))
         self.stop_button.setEnabled(not snap.finished and not snap.stop_requested)
-        self.last = snap
         return snap
 
     def request_stop(self) -> None:
