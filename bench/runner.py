@@ -215,8 +215,7 @@ def run_one(
     fault_report = _fault_report(test, result, int(run_rows.sum()), station.period_s)
     if test.expect is not None and outcome in (Outcome.PASS, Outcome.TRIP, Outcome.FAIL):
         outcome = Outcome.PASS if fault_report["expectation_met"] else Outcome.FAIL
-    meta.update(_result_meta(result, rig, loop, outcome, len(signals["t_s"]), int(run_rows.sum())))
-    meta["overruns_in_test"] = int(signals["overrun"][run_rows].sum())  # startup and enable left out
+    meta.update(_result_meta(result, rig, loop, outcome, signals, run_rows))
     meta.update(fault_report)
     if connection.emulator is not None and connection.emulator.injector is not None:
         meta["faults_injected"] = connection.emulator.injector.injected
@@ -343,7 +342,9 @@ def _meta(campaign: CampaignConfig, station: StationConfig, connection: Connecti
     }
 
 
-def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcome, rows: int, run_rows: int) -> dict[str, Any]:
+def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcome, signals: dict[str, Any],
+                 run_rows: Any) -> dict[str, Any]:
+    """What the run did, from the loop, the rig and the rows on disk (``run_rows`` masks the test phase)."""
     lateness = loop.clock.lateness  # type: ignore[attr-defined]
     return {
         "outcome": outcome.value,
@@ -356,11 +357,12 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "drive_transitions": result.transitions,
         "ticks_expected": result.ticks_expected,
         "ticks_run": result.ticks_run,
-        "rows_on_disk": rows,
-        "run_rows_on_disk": run_rows,
+        "rows_on_disk": len(signals["t_s"]),
+        "run_rows_on_disk": int(run_rows.sum()),
         "sim_time_s": result.sim_time_s,
         "wall_time_s": result.wall_time_s,
         "overruns": result.overruns,
+        "overruns_in_test": int(signals["overrun"][run_rows].sum()),  # startup and enable left out
         "lateness_p50_s": lateness.percentile(50),
         "lateness_p99_s": lateness.percentile(99),
         "lateness_max_s": lateness.max_s if lateness.count else None,
