@@ -20,6 +20,10 @@ from pathlib import Path
 
 import can
 import numpy as np
+from can.io.canutils import CanutilsLogReader
+from can.util import channel2int
+
+CAN_ERR_FLAG = 0x20000000  # candump's error-frame bit in the id
 
 
 class SignalRecorder:
@@ -228,19 +232,64 @@ def convert_log(source: Path, target: Path, started_epoch: float | None = None) 
     Bench traces count time from 0; an ASC file dates its trigger block from its first frame, so
     its frames are shifted to ``started_epoch`` (default: the log's modification time) for the
     header to say when the run was. The ASC lines stay relative to that start, so they read back
-    unchanged; BLF keeps the bench's times.
+    unchanged; BLF keeps the bench's times. ASC takes :func:`_write_asc`'s fast path.
     """
-    count = 0
-    shift = 0.0
     if target.suffix.lower() == ".asc":
-        shift = started_epoch if started_epoch is not None else source.stat().st_mtime
+        return _write_asc(source, target, started_epoch if started_epoch is not None else source.stat().st_mtime)
+    count = 0
     with can.Logger(str(target)) as writer:
         for msg in can.LogReader(str(source)):
-            if shift and msg.timestamp < 1e9:  # bench time, not already a date
-                msg.timestamp += shift
             writer.on_message_received(msg)
             count += 1
     return count
+
+
+def _write_asc(source: Path, target: Path, shift: float) -> int:
+    """can.log -> ASC exactly as python-can's LogReader and ASCWriter make it, ≈10x faster.
+
+    The conversion is a large share of a lock-step run's CPU (python-can builds a Message and formats
+    it field by field, ≈25 µs a frame), and in a parallel campaign it competes with the runs. Plain
+    data frames, nearly every frame of a trace, are translated line by line here; anything else
+    (error, remote and FD frames) and the first frame, which writes the header, go through python-can.
+    """
+    count = 0
+    channels: dict[str, int] = {}
+    with can.ASCWriter(str(target)) as writer, source.open(encoding="ascii") as lines:
+        write = writer.file.write
+        for line in lines:
+            fields = line.split()
+            if not fields:
+                continue
+            count += 1
+            stamp, channel, frame = fields[0], fields[1], fields[2]
+            ident, _, data = frame.partition("#")
+            plain = (writer.header_written and len(fields) == 4 and data[:1] not in ("#", "R", "r")
+                     and not (len(ident) > 3 and int(ident, 16) & CAN_ERR_FLAG))
+            if not plain:
+                for msg in CanutilsLogReader(io.StringIO(line)):
+                    if msg.timestamp < 1e9:  # bench time, not already a date
+                        msg.timestamp += shift
+                    writer.on_message_received(msg)
+                continue
+            number = channels.get(channel)
+            if number is None:
+                number = channels[channel] = _asc_channel(channel, writer.channel)
+            when = float(stamp[1:-1])
+            if when < 1e9:
+                when += shift
+            if when >= writer.started:
+                when -= writer.started
+            arb = f"{int(ident, 16) & 0x1FFFFFFF:X}x" if len(ident) > 3 else f"{int(ident, 16):X}"
+            octets = bytes.fromhex(data)
+            direction = "Rx" if fields[3] in ("R", "r") else "Tx"
+            write(f"{when: 9.6f} {number}  {arb:<15} {direction:<4} d {len(octets):x} {octets.hex(' ').upper()}\n")
+    return count
+
+
+def _asc_channel(channel: str, default: int) -> int:
+    """The ASC channel number python-can writes for a candump channel name (``vcan0`` -> 1)."""
+    number = channel2int(int(channel) if channel.isdigit() else channel)
+    return default if number is None else number + 1
 
 
 if __name__ == "__main__":  # the TraceConverter's worker, or one conversion by hand

@@ -52,3 +52,33 @@ def test_signals_survive_a_partial_last_line(tmp_path: Path) -> None:
         handle.write("0.005,4.0")  # a kill in the middle of a write
     data = read_signals(tmp_path / "s.csv")
     assert list(data["x"]) == [0.0, 1.0, 2.0, 3.0]
+
+
+def _python_can_asc(source: Path, target: Path, shift: float) -> None:
+    """The reference: python-can's own reader and ASC writer, frame by frame."""
+    with can.ASCWriter(str(target)) as writer:
+        for msg in can.LogReader(str(source)):
+            msg.timestamp += shift
+            writer.on_message_received(msg)
+
+
+any_frame = st.one_of(
+    frames,
+    st.builds(lambda ts: can.Message(is_error_frame=True, timestamp=ts, data=b"\x00" * 8), st.floats(0, 1e3).map(lambda x: round(x, 6))),
+    st.builds(lambda ident, ts: can.Message(arbitration_id=ident, is_extended_id=False, is_remote_frame=True, timestamp=ts),
+              st.integers(0, 0x7FF), st.floats(0, 1e3).map(lambda x: round(x, 6))),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(any_frame, min_size=1, max_size=30), st.sampled_from(["vcan0", "can1", "rig"]),
+       st.floats(1.6e9, 1.9e9))
+def test_asc_is_byte_for_byte_what_python_can_writes(tmp_path_factory, sent: list[can.Message], channel: str,
+                                                     epoch: float) -> None:
+    """The fast ASC path must not change a byte of the file python-can's writer makes (the date line aside)."""
+    tmp = tmp_path_factory.mktemp("asc")
+    (tmp / "can.log").write_text("".join(candump_line(msg, channel) for msg in sent), encoding="ascii")
+    assert convert_log(tmp / "can.log", tmp / "fast.asc", epoch) == len(sent)
+    _python_can_asc(tmp / "can.log", tmp / "reference.asc", epoch)
+    fast, reference = ((tmp / name).read_text().splitlines()[1:] for name in ("fast.asc", "reference.asc"))
+    assert fast == reference
