@@ -42,6 +42,7 @@ from drivers.devices import (
     PdoConfig,
     SyncConfig,
     eds_path,
+    object_dictionary,
 )
 from drivers.errors import DeviceError
 from drivers.transport import BusConfig, open_bus
@@ -331,7 +332,7 @@ class _NamedSdoClient(SdoClient):
 class _BenchNode(canopen.RemoteNode):
     """RemoteNode whose SDO channels are :class:`_NamedSdoClient` (PDO maps hold them from construction)."""
 
-    def __init__(self, label: str, node_id: int, od: str) -> None:
+    def __init__(self, label: str, node_id: int, od: ObjectDictionary) -> None:
         self.label = label
         super().__init__(node_id, od)
 
@@ -353,7 +354,7 @@ class _Device:
         if not path.is_file():
             raise CommissioningError(f"{self.label}: EDS/DCF {path} not found (eds: {config.eds!r})")
         try:
-            self.node = _BenchNode(self.label, config.node_id, str(path))
+            self.node = _BenchNode(self.label, config.node_id, object_dictionary(path, config.node_id))
         except (ValueError, KeyError, OSError, configparser.Error) as error:  # what canopen's EDS parser raises
             raise CommissioningError(f"{self.label}: cannot read EDS/DCF {path}: {error}") from None
         link.network.add_node(self.node)

@@ -11,11 +11,16 @@ codec cannot disagree.
 """
 from __future__ import annotations
 
+import pickle
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
-from typing import Final, Literal
+from typing import TYPE_CHECKING, Final, Literal
 
 from drivers.yamlconfig import ranged
+
+if TYPE_CHECKING:
+    from canopen.objectdictionary import ObjectDictionary
 
 EDS_DIR: Final = Path(__file__).parent / "eds"
 
@@ -153,3 +158,23 @@ def eds_path(device: DeviceConfig, base_dir: Path | None = None) -> Path:
         return shipped
     path = Path(device.eds)
     return path if path.is_absolute() or base_dir is None else base_dir / path
+
+
+def object_dictionary(path: Path, node_id: int | None = None) -> ObjectDictionary:
+    """A fresh, private copy of the object dictionary an EDS/DCF describes (``$NODEID`` resolved for ``node_id``).
+
+    Each file version is parsed once per process and then unpickled: ≈9 ms instead of ≈50 ms, and a lock-step
+    campaign builds about ten dictionaries a run (the emulator's devices and the bench's commissioning nodes).
+    Parse errors are canopen's own (ValueError, KeyError, OSError, configparser.Error), raised on every call.
+    """
+    stat = path.stat()
+    return pickle.loads(_parsed_od(str(path.resolve()), stat.st_mtime_ns, stat.st_size, node_id))  # type: ignore[no-any-return]
+
+
+@lru_cache(maxsize=64)
+def _parsed_od(path: str, mtime_ns: int, size: int, node_id: int | None) -> bytes:
+    """The pickled dictionary of one file version (mtime and size are part of the key, so an edited file is re-read)."""
+    # the management plane's parser, off the hot path's imports
+    from canopen.objectdictionary import import_od
+
+    return pickle.dumps(import_od(path, node_id))

@@ -28,7 +28,7 @@ from canopen.objectdictionary import SIGNED_TYPES as SIGNED
 from canopen.objectdictionary import ODVariable
 from canopen.sdo.exceptions import SdoAbortedError
 
-from drivers.devices import EDS_DIR, DeviceConfig, eds_path
+from drivers.devices import EDS_DIR, DeviceConfig, eds_path, object_dictionary
 
 # NMT states (heartbeat byte) and commands, CiA 301
 INITIALISING: Final = 0
@@ -139,7 +139,7 @@ class EmulatedDevice:
         power_on: Mapping[tuple[int, int], int | str] | None = None,
     ) -> None:
         self.node_id = node_id
-        self.node = canopen.LocalNode(node_id, str(eds))
+        self.node = canopen.LocalNode(node_id, object_dictionary(eds, node_id))
         self.network = _FrameNetwork(transmit, lambda: self._now)
         self.node.associate_network(self.network)
         # canopen's NmtSlave starts a threaded wall-clock heartbeat when 0x1017 is written; heartbeats come from tick().
