@@ -164,6 +164,12 @@ def _local_task(campaign: CampaignConfig, station: StationConfig, run: PlannedRu
     return run_in_worker(campaign, station, run, out, _local_stopped)
 
 
+def longest_first(plan: Sequence[PlannedRun]) -> list[PlannedRun]:
+    """The order to hand runs out in: longest test first (ties in plan order), so the campaign does not end on
+    one long run while the other workers idle. Results are still written in plan order."""
+    return sorted(plan, key=lambda run: -run.test.duration_s)
+
+
 def warm_numba(run: PlannedRun) -> None:
     """Compile (or load) the plant integrator once here, so the workers all find it in numba's cache."""
     from plant_emulator.plant import Plant
@@ -189,7 +195,7 @@ class LocalPool:
         tally = _Tally(len(plan), workers, progress)
         executor = cf.ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(event, reason))
         try:
-            futures = {executor.submit(_local_task, campaign, station, run, out): run for run in plan}
+            futures = {executor.submit(_local_task, campaign, station, run, out): run for run in longest_first(plan)}
             waiting = set(futures)
             while waiting:
                 tally.show(len(waiting))
@@ -273,7 +279,7 @@ class ClusterPool:
             workers = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
             tally = _Tally(len(plan), workers, progress)
             # pure=False and a key per run: runs have side effects, and two equal ones must both run
-            for run in plan:
+            for run in longest_first(plan):
                 futures[client.submit(_cluster_task, campaign, station, run, name, pure=False,
                                       key=f"{name}-run{run.index:05d}")] = run
             waiting = set(futures)

@@ -1,6 +1,7 @@
 """Campaigns in parallel (--jobs, --cluster) give the serial results; Monte Carlo campaigns sample reproducibly."""
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -16,8 +17,8 @@ import pytest
 from bench.cli import main as bench_main
 from bench.config import load_campaign, load_station
 from bench.montecarlo import MonteCarloSpec, sample_preset
-from bench.parallel import ClusterPool, LocalPool
-from bench.runner import run_campaign
+from bench.parallel import ClusterPool, LocalPool, longest_first
+from bench.runner import plan_runs, run_campaign
 from drivers.yamlconfig import ConfigError
 from plant_emulator.params import load_preset
 from tests.conftest import ROOT
@@ -76,6 +77,15 @@ def test_a_local_dask_cluster_gives_the_serial_files_and_summary(serial_quick: P
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         run_campaign(load_campaign("quick"), load_station(None), tmp_path / "cluster", pool=ClusterPool(cluster.scheduler_address))
     _assert_same_as_serial(serial_quick, tmp_path / "cluster")
+
+
+def test_runs_are_handed_out_longest_first_and_ties_keep_the_plan_order() -> None:
+    plan = plan_runs(load_campaign("robustness"), [load_preset("realistic"), load_preset("paper")])
+    order = longest_first(plan)
+    assert sorted(order, key=lambda run: run.index) == plan
+    assert [run.test.duration_s for run in order] == sorted((run.test.duration_s for run in plan), reverse=True)
+    for earlier, later in itertools.pairwise(order):
+        assert earlier.test.duration_s > later.test.duration_s or earlier.index < later.index
 
 
 def test_ctrl_c_to_the_process_group_stops_every_worker_and_leaves_a_partial_summary(tmp_path: Path) -> None:
