@@ -262,6 +262,7 @@ class Rig:
         if self._held(msg, msg.timestamp or time.time()):
             return
         msg.timestamp = self.trace_time.stamp(msg, now)  # the receiver's own copy: re-stamped in place
+        msg.is_rx = True  # own echoes never get here; socketcan marks every frame sent on this host (vcan) as Tx
         self.trace(msg)
         self.bus_load.add(msg)
 

@@ -37,6 +37,8 @@ pytestmark = pytest.mark.vcan
 HOW = ("get one with 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0' "
        "(and can-utils), or run through '.ci/with-vcan.sh .venv/bin/python -m pytest -m vcan' (User-Mode Linux)")
 QUICK = load_campaign("quick")
+#: what the bench itself sends in a lock-step run: its DBC messages, SYNC, NMT, SDO requests to any node
+QUICK_OWN_IDS = Codec().ids_sent_by("BENCH") | {0x000, 0x080} | {0x600 + node for node in range(1, 128)}
 LOCKSTEP = {"clock": "sync", "response_timeout_s": 5.0}  # a station setting: wait long for SYNC answers in UML
 
 
@@ -168,6 +170,11 @@ def test_campaign_over_vcan0_equals_in_process_and_candump_agrees(
                              f"start): bus {[(hex(k), d.hex()) for k, d in got[i - 2:i + 4]]}, log "
                              f"{[(hex(k), d.hex()) for k, d in logged[i - 2:i + 4]]}; logged[i] later on the bus: "
                              f"{logged[i] in seen[start + i:]}")
+    # the direction column: the bench's own frames Tx, everything the emulator process sent Rx (vcan marks both Tx)
+    own = QUICK_OWN_IDS
+    for run in remote["runs"]:
+        for frame in can.LogReader(str(tmp_path / "vcan" / run["dir"] / "can.log")):
+            assert frame.is_rx == (frame.arbitration_id not in own), (hex(frame.arbitration_id), frame.is_rx)
     outside = seen[:start] + seen[start + len(logged):]
     # between runs only the devices' own heartbeats (0x1017 as commissioned); the simulator node's SDO, the
     # commissioning and the run are all in the run's can.log
