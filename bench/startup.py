@@ -23,7 +23,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from bench.config import BusSection, StationConfig
 from drivers.cia402 import MODE_CST
-from drivers.commissioning import Commissioned, CommissioningError, canopen_link, survey
+from drivers.commissioning import BusOrder, Commissioned, CommissioningError, canopen_link, survey
 from drivers.devices import EDS_DIR, DeviceConfig
 from drivers.errors import DeviceError, DeviceTimeoutError
 from drivers.pdo import pdo_mappings
@@ -162,8 +162,9 @@ def commission_station(station: StationConfig, codec: Codec, bus: can.BusABC, co
     the transmit queue refused it): once
     before commissioning, and every ``master.heartbeat_ms`` from a thread while it runs on an external
     bus. There three threads put frames on the trace (the caller's SDO, the Notifier's answers, the
-    heartbeat): they are collected and traced at the end in time-stamp order (sent frames stamped with
-    epoch time just before sending, received ones by the kernel), which is the order of the bus.
+    heartbeat): they are collected and traced at the end in time-stamp order, which is the order of the bus:
+    received frames stamped by the kernel, sent ones by the kernel's stamp of their echo (:class:`BusOrder`), or
+    by the host clock where the interface echoes nothing.
     """
     devices: dict[str, DeviceConfig] = dict(station.devices)
     for name, device in devices.items():
@@ -185,11 +186,14 @@ def commission_station(station: StationConfig, codec: Codec, bus: can.BusABC, co
                 msg.timestamp = time.time()  # once on the bus: an answer stamped before it was there before it
                 frames.append(msg)
 
+    bus_order = BusOrder(bus)
     try:
         beat()
         with _HeartbeatThread(beat, station.master.heartbeat_ms / 1000.0):
-            return run(trace=frames.append, lock=lock)
+            return run(trace=frames.append, lock=lock, bus_order=bus_order)
     finally:
+        bus_order.close()
+        bus_order.restamp(msg for msg in frames if not msg.is_rx)
         for msg in sorted(frames, key=lambda m: m.timestamp):
             trace(msg)
 

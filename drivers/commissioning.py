@@ -18,9 +18,11 @@ returning, so the answer is already queued when the client waits (repeatable bit
 from __future__ import annotations
 
 import configparser
+import socket
 import threading
 import time
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from collections import defaultdict, deque
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -226,8 +228,9 @@ class _SendingBus:
     """
 
     def __init__(self, bus: can.BusABC, network: canopen.Network, trace: Trace, pump: Callable[[], object] | None,
-                 own_ids: Collection[int] = (), lock: threading.Lock | None = None):
+                 own_ids: Collection[int] = (), lock: threading.Lock | None = None, bus_order: BusOrder | None = None):
         self.bus, self.network, self._trace, self.pump = bus, network, trace, pump
+        self.bus_order = bus_order
         self.own_ids = set(own_ids)
         # trace + send is one step against the Notifier thread's feed and any other sender holding ``lock``
         # (the bench heartbeat): the trace is in the order the frames went on the bus
@@ -242,6 +245,7 @@ class _SendingBus:
         with self.lock:  # stamped under the lock: a frame another thread sends meanwhile is stamped before this one
             if self.pump is None and not msg.timestamp:  # canopen stamps nothing; received frames carry epoch time
                 msg.timestamp = time.time()
+            msg.is_rx = False  # canopen builds its frames with python-can's default, received
             self._trace(msg)
             self.bus.send(msg, timeout)
         if self.pump is not None:
@@ -262,7 +266,10 @@ class _SendingBus:
 
     def feed(self, msg: can.Message) -> None:
         if msg.arbitration_id in self.own_ids and not msg.is_extended_id:
+            if self.bus_order is not None:
+                self.bus_order.echoed(msg)
             return  # our own frame echoed; traced when sent, and no answer to anything
+        msg.is_rx = True  # socketcan marks every frame sent on this host (vcan: the emulator's too) as Tx
         self.trace(msg)
         if not msg.is_error_frame and not msg.is_remote_frame:
             self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
@@ -276,16 +283,53 @@ class _Feeder(can.Listener):
         self.link.feed(msg)
 
 
+class BusOrder:
+    """When each frame the bench sent was on the bus, by the kernel: the stamp of its own-message echo.
+
+    On an external bus three threads put frames on the trace during commissioning (the SDO requests, the
+    Notifier's answers, the bench heartbeat). A sent frame stamped by the host clock just before (or after) its
+    send sorts on the wrong side of an answer that arrived in between when the thread is descheduled there;
+    the kernel stamps a sent frame's echo and every received frame on one clock, in the order of the bus.
+    On socketcan it asks the kernel for the echoes (``CAN_RAW_RECV_OWN_MSGS``) from its creation to :meth:`close`
+    (echoes still queued then carry the bench's own ids, which the loop drops); the link feeds them in.
+    """
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self._stamps: defaultdict[tuple[int, bytes], deque[float]] = defaultdict(deque)
+        self._socket = getattr(bus, "socket", None)
+        if not (isinstance(self._socket, socket.socket) and self._socket.family == getattr(socket, "AF_CAN", None)):
+            self._socket = None
+        self._receive_own(True)
+
+    def _receive_own(self, on: bool) -> None:
+        if self._socket is not None:
+            self._socket.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_RECV_OWN_MSGS, int(on))
+
+    def close(self) -> None:
+        self._receive_own(False)
+
+    def echoed(self, msg: can.Message) -> None:
+        self._stamps[(msg.arbitration_id, bytes(msg.data))].append(msg.timestamp)
+
+    def restamp(self, sent: Iterable[can.Message]) -> None:
+        """Give each sent frame (in the order sent) its echo's stamp; one without an echo keeps its own."""
+        for msg in sent:
+            stamps = self._stamps.get((msg.arbitration_id, bytes(msg.data)))
+            if stamps:
+                msg.timestamp = stamps.popleft()
+
+
 @contextmanager
 def canopen_link(bus: can.BusABC, pump: Callable[[], object] | None = None,
                  trace: Trace | None = None, own_ids: Collection[int] = (),
-                 lock: threading.Lock | None = None) -> Iterator[_SendingBus]:
+                 lock: threading.Lock | None = None, bus_order: BusOrder | None = None) -> Iterator[_SendingBus]:
     """A canopen Network on ``bus`` for the duration of commissioning (Notifier thread only without ``pump``).
 
     ``lock``: held by the link while it traces and sends; another thread sending on ``bus`` meanwhile holds it too.
+    ``bus_order``: gets the echoes of the bench's own frames (see :class:`BusOrder`).
     """
     network = canopen.Network()
-    link = _SendingBus(bus, network, trace or (lambda msg: None), pump, own_ids, lock)
+    link = _SendingBus(bus, network, trace or (lambda msg: None), pump, own_ids, lock, bus_order)
     network.bus = cast(can.BusABC, link)
     notifier = can.Notifier(bus, [_Feeder(link)], timeout=0.05) if pump is None else None
     try:
@@ -629,17 +673,17 @@ def survey(bus: can.BusABC, devices: Mapping[str, DeviceConfig], master: MasterC
            pdos_of: PdosOf, *, pump: Callable[[], object] | None = None,
            trace: Trace | None = None, base_dir: Path | None = None, boot_timeout_s: float = 2.0,
            mode_timeout_s: float = 1.0, own_ids: Collection[int] = (),
-           lock: threading.Lock | None = None) -> dict[str, Commissioned]:
+           lock: threading.Lock | None = None, bus_order: BusOrder | None = None) -> dict[str, Commissioned]:
     """Commission every CANopen device; problems are recorded per device, never raised (``bench check``).
 
     ``pump``: the in-process peer's pump (lock-step, no thread); None = a Notifier thread while this runs
     (then ``trace`` is called from that thread too). Every frame sent and received goes to ``trace`` once
     (``own_ids``: ids the bench sends beside the link, whose echoes are not traced again; ``lock``: what a
-    thread sending beside the link holds while it traces and sends, see :func:`canopen_link`).
-    A ``dbc`` profile device has no object dictionary: it is listed, not configured.
+    thread sending beside the link holds while it traces and sends, see :func:`canopen_link`; ``bus_order``: see
+    :class:`BusOrder`). A ``dbc`` profile device has no object dictionary: it is listed, not configured.
     """
     records: dict[str, Commissioned] = {}
-    with canopen_link(bus, pump, trace, own_ids, lock) as link:
+    with canopen_link(bus, pump, trace, own_ids, lock, bus_order) as link:
         devs: dict[str, _Device] = {}
         for name, cfg in devices.items():
             if cfg.profile == "dbc":
