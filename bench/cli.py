@@ -29,7 +29,6 @@ from bench.recorder import SignalRecorder
 from bench.runner import run_campaign
 from bench.station import make_codec
 from drivers.channel import NMT_STATE_PRE_OPERATIONAL, Inbox
-from drivers.devices import default_devices
 from drivers.errors import DeviceError
 from drivers.protocol import Codec, protocol_table, sync_counter
 from drivers.sensors import BenchUnits
@@ -119,6 +118,8 @@ def _parser() -> argparse.ArgumentParser:
                             "columns (not reference, error, unquantised cmd_*, phase, flags, drive_state, internals)")
     replay.add_argument("log", type=Path)
     replay.add_argument("--out", type=Path, default=None, help="CSV to write (default: replay.csv beside the log)")
+    replay.add_argument("--station", default=None, help="the station the trace was recorded on: its DBC files, "
+                        "devices and bindings (default: the shipped rig)")
     replay.set_defaults(func=cmd_replay)
 
     compare = sub.add_parser("compare", help="print a summary.json as the README's results table (Markdown)")
@@ -321,7 +322,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         with _signals_stop(stop):
-            watch(bus, inbox, feed, BenchUnits(inbox.codec, station.devices), lambda: stop.reason is not None or not viewer.check()
+            watch(bus, inbox, feed, BenchUnits.for_devices(inbox.codec, station.devices, station.base_dir), lambda: stop.reason is not None or not viewer.check()
                   or (args.duration is not None and time.monotonic() - t0 >= args.duration))
     finally:
         bus.shutdown()
@@ -524,15 +525,16 @@ def monitor_lines(inbox: Inbox, elapsed: float, now: float) -> list[str]:
     return lines
 
 
-#: where each column a trace holds comes from (bench.loop.WIRE_COLUMNS less t_s, the SYNC's time stamp)
-_REPLAY_SOURCES = {
-    "angle_deg": ("ENCODER_TPDO1", "Position"),
+#: where each column a trace holds comes from (bench.loop.WIRE_COLUMNS less t_s, the SYNC's time stamp); the
+#: sensor quantities (None here) from the station's bindings
+_REPLAY_SOURCES: dict[str, tuple[str, str] | None] = {
+    "angle_deg": None,
     "motor_speed_rpm": ("DRIVE_TPDO1", "VelocityActual"),
     "motor_torque_nm": ("DRIVE_TPDO1", "TorqueActual"),
-    "power_w": ("PMETER_POWER", "Power"),
-    "p1_bar": ("PRESS_TPDO1", "Pressure1"),
-    "p2_bar": ("PRESS_TPDO1", "Pressure2"),
-    "energy_j": ("PMETER_ENERGY", "Energy"),
+    "power_w": None,
+    "p1_bar": None,
+    "p2_bar": None,
+    "energy_j": None,
     "statusword": ("DRIVE_TPDO1", "Statusword"),
     "wire_speed_rpm": ("DRIVE_RPDO1", "TargetVelocity"),
     "wire_torque_nm": ("DRIVE_RPDO1", "TargetTorque"),
@@ -543,8 +545,8 @@ _TRACE_SUFFIXES = (".log", ".asc", ".blf")
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """One row per SYNC period: the newest value of each signal (in bench units, scaled as the shipped devices'
-    EDS say) when the next SYNC went out; ``sync_counter`` is the SYNC's counter, or its number if uncounted.
+    """One row per SYNC period: the newest value of each signal (in bench units, read through the station's
+    bindings and scaled as its devices' EDS say) when the next SYNC went out; ``sync_counter`` is the SYNC's counter, or its number if uncounted.
 
     These are signals.csv's wire columns (bench.loop.WIRE_COLUMNS), value for value; the rest of
     signals.csv (reference, error, the controller's unquantised output, phase, flags, internals)
@@ -555,9 +557,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise BenchError(f"{log}: not a CAN trace the bench writes (expected {', '.join(_TRACE_SUFFIXES)})")
     if not log.is_file():
         raise BenchError(f"{log}: no such log file")
-    codec = Codec()
+    station = load_station(args.station)
+    codec = make_codec(station)
     inbox = Inbox(codec, [spec.name for spec in codec.messages])
-    units = BenchUnits(codec, default_devices())
+    units = BenchUnits.for_devices(codec, station.devices, station.base_dir)
     syncs = 0
     out = args.out or log.with_name("replay.csv")
     sync_id = codec.spec("SYNC").frame_id
@@ -595,8 +598,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def _replay_row(inbox: Inbox, head: list[float], units: BenchUnits) -> list[float]:
     row = list(head)
-    for column, (name, signal_name) in _REPLAY_SOURCES.items():
-        sample = inbox.latest(name)
+    for column, source in _REPLAY_SOURCES.items():
+        name, signal_name = source or units.sources.get(column, ("", ""))
+        sample = inbox.latest(name) if name else None
         if sample is not None:
             row.append(units.value(name, signal_name, sample.values[signal_name]))
         else:  # as signals.csv writes it: no statusword yet is -1

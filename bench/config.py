@@ -14,7 +14,10 @@ from typing import Any, Literal
 from bench.montecarlo import MonteCarloSpec
 from bench.ship_schema import AutopilotSpec, WaveSpec, ZigZagSpec
 from dbc import dbc_path
+from drivers.bindings import check_quantities, station_bindings
 from drivers.devices import DeviceConfig, MasterConfig, SyncConfig, default_devices
+from drivers.errors import ProtocolError
+from drivers.protocol import Codec
 from drivers.transport import BusConfig
 from drivers.yamlconfig import ConfigError, LocatedDict, build, config_path, load_yaml, ranged
 from plant_emulator import loads
@@ -37,10 +40,6 @@ class BusSection:
 
     def to_bus_config(self) -> BusConfig:
         return BusConfig(self.interface, self.channel, self.bitrate, dict(self.options))
-
-
-#: The DBC nodes the bench's drivers talk to; a station needs one device for each.
-BENCH_DEVICE_NODES = ("DRIVE", "ENCODER", "PMETER", "PRESS")
 
 
 @dataclass(frozen=True)
@@ -105,7 +104,8 @@ class StationConfig:
     name: str = "station"
     description: str = ""
     bus: BusSection = field(default_factory=BusSection)
-    dbc: str = "rudder_bench.dbc"  # a shipped name in dbc/ or a path relative to the station file (absolute once loaded)
+    # shipped names in dbc/ or paths relative to the station file (absolute once loaded); a list is merged into one
+    dbc: str | tuple[str, ...] = "rudder_bench.dbc"
     devices: dict[str, DeviceConfig] = field(default_factory=default_devices)  # name -> device; absent: the shipped rig
     master: MasterConfig = field(default_factory=MasterConfig)
     sync: SyncConfig = field(default_factory=SyncConfig)
@@ -135,21 +135,30 @@ class StationConfig:
                 raise ValueError(f"emulator_node_id {self.emulator_node_id} is taken by master")
             owners[self.emulator_node_id] = "emulator_node_id"
         for name, device in self.devices.items():
+            if not device.node_id:
+                continue  # a dbc device without a node ID (an IVT-S)
             if device.node_id in owners:
                 raise ValueError(f"devices.{name}: node ID {device.node_id} is taken by {owners[device.node_id]}")
             owners[device.node_id] = f"devices.{name}"
-        for node in BENCH_DEVICE_NODES:
-            serving = [name for name, device in self.devices.items() if device.dbc_node == node]
-            if len(serving) != 1:
-                raise ValueError(f"devices: the bench needs exactly one device with dbc_node {node} (found {serving or 'none'})")
+        nodes = [device.dbc_node for device in self.devices.values()]
+        for name, device in self.devices.items():
+            if nodes.count(device.dbc_node) > 1:
+                raise ValueError(f"devices.{name}.dbc_node: {device.dbc_node} is served by two devices")
+        check_quantities(self.devices)
 
-    def device(self, dbc_node: str) -> DeviceConfig:
-        """The device that serves DBC node ``dbc_node`` (one each, checked above)."""
-        return next(device for device in self.devices.values() if device.dbc_node == dbc_node)
+    @property
+    def dbc_files(self) -> tuple[str, ...]:
+        return (self.dbc,) if isinstance(self.dbc, str) else self.dbc
+
+    @property
+    def drive(self) -> tuple[str, DeviceConfig]:
+        """The steering drive (the one cia402 device with role drive, checked above): its name and description."""
+        return next((n, d) for n, d in self.devices.items() if d.profile == "cia402" and d.role == "drive")
 
     def node_ids(self) -> dict[str, int]:
         """DBC node -> CANopen node ID, for the codec (COB-IDs move with node IDs)."""
-        return {"BENCH": self.master.node_id, **{device.dbc_node: device.node_id for device in self.devices.values()}}
+        return {"BENCH": self.master.node_id,
+                **{device.dbc_node: device.node_id for device in self.devices.values() if device.node_id}}
 
 
 def load_station(name_or_path: str | None) -> StationConfig:
@@ -159,11 +168,38 @@ def load_station(name_or_path: str | None) -> StationConfig:
     path = config_path(name_or_path, STATIONS_DIR, "station")
     raw = load_yaml(path)
     station = build(StationConfig, raw, str(path))
-    dbc = dbc_path(station.dbc, path.parent)
-    if not dbc.is_file():
-        line = raw.key_lines.get("dbc", "?") if isinstance(raw, LocatedDict) else "?"
-        raise ConfigError(f"{path}, line {line}, key dbc", f"no such DBC file {dbc} (and no shipped DBC {station.dbc!r} in dbc/)")
-    return replace(station, preset=resolve_preset(station.preset, path.parent), dbc=str(dbc), source=str(path))
+    line = raw.key_lines.get("dbc", "?") if isinstance(raw, LocatedDict) else "?"
+    files = []
+    for name in station.dbc_files:
+        dbc = dbc_path(name, path.parent)
+        if not dbc.is_file():
+            raise ConfigError(f"{path}, line {line}, key dbc", f"no such DBC file {dbc} (and no shipped DBC {name!r} in dbc/)")
+        files.append(str(dbc))
+    station = replace(station, preset=resolve_preset(station.preset, path.parent),
+                      dbc=files[0] if isinstance(station.dbc, str) else tuple(files), source=str(path))
+    _check_bindings(station, raw, str(path), line)
+    return station
+
+
+def _check_bindings(station: StationConfig, raw: Any, source: str, dbc_line: int | str) -> None:
+    """The station's DBC files merge and carry every message and signal its devices bind (errors name file, line, key)."""
+    try:
+        codec = Codec(station.dbc_files, node_ids=station.node_ids())
+    except ProtocolError as error:
+        raise ConfigError(f"{source}, line {dbc_line}, key dbc", str(error)) from None
+    try:
+        station_bindings(station.devices, codec, base_dir=station.base_dir)
+    except (ProtocolError, ValueError) as error:
+        device = str(error).split(" ", 1)[0].removeprefix("devices.")
+        devices = raw.get("devices") if isinstance(raw, LocatedDict) else None
+        if not isinstance(devices, LocatedDict) or device not in devices.key_lines:  # the shipped devices: the DBC lacks it
+            raise ConfigError(f"{source}, line {dbc_line}, key dbc", str(error)) from None
+        entry = devices[device]
+        key, line = f"devices.{device}", devices.key_lines[device]
+        for sub in ("signals", "channels"):
+            if isinstance(entry, LocatedDict) and sub in entry.key_lines:
+                key, line = f"devices.{device}.{sub}", entry.key_lines[sub]
+        raise ConfigError(f"{source}, line {line}, key {key}", str(error).split(": ", 1)[-1]) from None
 
 
 # ---- campaign -----------------------------------------------------------------------------------

@@ -203,8 +203,8 @@ def _read_text(text: np.ndarray) -> str:
 
 
 def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, units: BenchUnits, done: Callable[[], bool]) -> None:
-    """``bench live``: fill ``feed`` from a bus without sending anything, one row per ENCODER_TPDO1 frame
-    (raw device units converted by ``units``).
+    """``bench live``: fill ``feed`` from a bus without sending anything, one row per frame of the rudder angle
+    (raw device units converted by ``units``, the station's bindings).
 
     There is no reference here (nobody told us the test), so reference and error stay NaN; the
     drive state comes from the statusword as the drive reports it.
@@ -215,16 +215,17 @@ def watch(bus: can.BusABC, inbox: Inbox, feed: LiveFeed, units: BenchUnits, done
     index = {name: BASE_COLUMNS.index(name) for name in BASE_COLUMNS}
     row[index["safety_flags"]] = row[index["overrun"]] = 0
     watched = _watched(units)
+    angle_message, angle_signal = units.sources["angle_deg"]
     while not done():
         msg = bus.recv(0.05)
         if msg is None:
             continue
         now = time.monotonic() - t0
         decoded = inbox.feed(msg, now)
-        if decoded is None or decoded.spec.name != "ENCODER_TPDO1":
+        if decoded is None or decoded.spec.name != angle_message:
             continue
         row[index["t_s"]] = now
-        row[index["angle_deg"]] = units.value("ENCODER_TPDO1", "Position", decoded.values["Position"])
+        row[index["angle_deg"]] = units.value(angle_message, angle_signal, decoded.values[angle_signal])
         for message, signal, column in watched:
             sample = inbox.latest(message)
             row[index[column]] = units.value(message, signal, sample.values[signal]) if sample is not None else nan
@@ -241,7 +242,5 @@ def _watched(units: BenchUnits) -> tuple[tuple[str, str, str], ...]:
     return (
         ("DRIVE_TPDO1", "VelocityActual", "motor_speed_rpm"),
         ("DRIVE_TPDO1", "TorqueActual", "motor_torque_nm"),
-        ("PMETER_POWER", "Power", "power_w"),
-        ("PRESS_TPDO1", units.pressure_signal["p1"], "p1_bar"),
-        ("PRESS_TPDO1", units.pressure_signal["p2"], "p2_bar"),
+        *((*units.sources[column], column) for column in ("power_w", "p1_bar", "p2_bar")),
     )

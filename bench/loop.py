@@ -380,7 +380,7 @@ class ControlLoop:
             readings = rig.read(now)
         except StaleDataError as error:
             self._record_trip_row(now, require_enabled, False)
-            raise _Tripped(Trip(_stale_reason(str(error)), str(error), now, self._tick)) from None
+            raise _Tripped(Trip(_stale_reason(error), str(error), now, self._tick)) from None
         status, encoder, pressure, _ = readings
         self._note_state(status.state, now)
         if max(encoder.age_s, pressure.age_s, status.age_s) > 0.5 * self.period_s:
@@ -472,7 +472,7 @@ class ControlLoop:
     ) -> None:
         status = self.rig.inbox.latest("DRIVE_TPDO1")
         statusword = int(status.values["Statusword"]) if status is not None else -1
-        energy = self.rig.inbox.latest("PMETER_ENERGY")
+        energy = self.rig.sensors.latest("energy_j")
         if meas is None:
             nan = float("nan")
             meas = Measurement(now, nan, nan, nan, nan, nan, nan)
@@ -482,7 +482,7 @@ class ControlLoop:
             error_deg=ref.angle_deg - meas.angle_deg, cmd_speed_rpm=command.velocity_rpm, cmd_torque_nm=command.torque_nm,
             motor_speed_rpm=meas.motor_speed_rpm, motor_torque_nm=meas.motor_torque_nm, power_w=meas.power_w,
             p1_bar=meas.p1_bar, p2_bar=meas.p2_bar,
-            energy_j=float(energy.values["Energy"]) if energy is not None else float("nan"),
+            energy_j=energy if energy is not None else float("nan"),
             drive_state=drive_state_code(self._last_state), statusword=statusword, safety_flags=int(flags),
             overrun=int(overrun), wire_speed_rpm=self._wire[0], wire_torque_nm=self._wire[1], controlword=self._wire[2],
         )
@@ -515,11 +515,12 @@ def _measurement(now: float, readings: Readings) -> Measurement:
                        pressure.p2_bar, power.power_w)
 
 
-def _stale_reason(message: str) -> str:
-    name = message.split(":", 1)[0]
-    return {
-        "ENCODER_TPDO1": "stale_encoder",
-        "PRESS_TPDO1": "stale_pressure",
-        "PMETER_POWER": "stale_power_meter",
-        "DRIVE_TPDO1": "stale_drive",
-    }.get(name, "stale_data")
+#: the trip reason of a stale quantity (its detail names the quantity and the device)
+_STALE_REASONS = {"angle_deg": "stale_encoder", "p1_bar": "stale_pressure", "p2_bar": "stale_pressure",
+                  "power_w": "stale_power_meter"}
+
+
+def _stale_reason(error: StaleDataError) -> str:
+    if error.quantity:
+        return _STALE_REASONS.get(error.quantity, "stale_data")
+    return "stale_drive" if str(error).startswith("DRIVE_TPDO1") else "stale_data"

@@ -33,24 +33,26 @@ from bench.startup import (
     scalings_from,
     supervision_confirmed,
 )
+from drivers.bindings import Binding, station_bindings
 from drivers.bus_errors import BusErrors, SendGuard
 from drivers.channel import NMT_START, NMT_STATE_OPERATIONAL, NMT_STATE_PRE_OPERATIONAL, Inbox, Outbox
 from drivers.commissioning import Commissioned
 from drivers.emcy import EmcyLog
 from drivers.errors import StaleDataError
-from drivers.protocol import Codec, heartbeat_name
-from drivers.scaling import drive_scaling, encoder_scaling, pressure_scaling
-from drivers.sensors import Encoder, EncoderReading, PowerMeter, PowerReading, PressureReading, PressureSensor
+from drivers.protocol import Codec, MessageSpec, find_heartbeat
+from drivers.scaling import DriveScaling, Scaling, drive_scaling
+from drivers.sensors import EncoderReading, PowerReading, PressureReading, Sensors
 from drivers.servo_drive import DriveStatus, ServoDrive
 from drivers.sync import FrameTime, SyncProducer, sync_frame
 from drivers.transport import BusLoad
 
 BENCH = "BENCH"
-DEVICE_NODES = ("DRIVE", "ENCODER", "PMETER", "PRESS")
+#: quantities of a power meter: a measurement, not a control input (``safety.power_meter_max_age_s``)
+POWER_QUANTITIES = ("power_w", "voltage_v", "current_a", "energy_j")
 
 
 class Readings(NamedTuple):
-    """One period's newest values of the four devices."""
+    """One period's newest values: the drive, then the bound quantities (p1 and p2 may come from two devices)."""
 
     status: DriveStatus
     encoder: EncoderReading
@@ -59,7 +61,7 @@ class Readings(NamedTuple):
 
 
 class Rig:
-    """Drivers for drive, encoder, power meter and pressure sensor on one bus.
+    """The drive and the station's sensors (read through their bindings, :mod:`drivers.bindings`) on one bus.
 
     :param peer_pump: for an in-process emulator: handles everything the bench sent (lock-step).
     :param trace: called with every frame sent or received (the raw CAN trace), off the decisions.
@@ -89,17 +91,24 @@ class Rig:
             cycle = codec.spec(name).cycle_time_s or period
             return max(safety.cyclic_stale_factor * cycle, on_sync_age)
 
-        drive, encoder, press = station.device("DRIVE"), station.device("ENCODER"), station.device("PRESS")
+        def max_age(quantity: str, spec: MessageSpec) -> float:
+            age = on_sync_age if spec.send_type == "OnSync" else cyclic_age(spec.name)
+            return max(safety.power_meter_max_age_s, age) if quantity in POWER_QUANTITIES else age
+
+        self._max_age = max_age
+        self._drive_name, drive = station.drive
         # EDS defaults and station overrides until commission() puts in what the devices report
-        self.drive = ServoDrive(self.inbox, self.outbox, on_sync_age, drive_scaling(drive), drive.node_id)
-        self.encoder = Encoder(self.inbox, on_sync_age, encoder_scaling(encoder))
-        self.pressure = PressureSensor(self.inbox, on_sync_age, pressure_scaling(press), press.analog_channels)
-        self.power_meter = PowerMeter(self.inbox, max(safety.power_meter_max_age_s, cyclic_age("PMETER_POWER")))
+        self.drive = ServoDrive(self.inbox, self.outbox, on_sync_age, drive_scaling(drive, base_dir=station.base_dir),
+                                drive.node_id)
+        self.bindings: dict[str, Binding] = {}
+        self.sensors = self._sensors({})
         self._own_ids = codec.ids_sent_by(BENCH)
         self._on_sync_ids = frozenset(
             spec.frame_id for spec in codec.messages if spec.send_type == "OnSync" and BENCH in spec.receivers
         )
-        self._heartbeats = {node: heartbeat_name(codec, node) for node in DEVICE_NODES}
+        # every device with a heartbeat (0x1017 > 0) that its DBC describes; one without (an IVT-S): staleness only
+        self._heartbeats = {device.dbc_node: name for device in station.devices.values()
+                            if device.heartbeat_ms > 0 and (name := find_heartbeat(codec, device.dbc_node)) is not None}
         self._heartbeat_s = station.master.heartbeat_ms / 1000.0
         self._next_heartbeat = 0.0
         self._started_at = -1.0  # bench time of the last NMT start
@@ -109,7 +118,7 @@ class Rig:
         self.bus_load = BusLoad()  # everything sent and heard, unknown ids included
         self.send_guard = self.outbox.guard
         self.bus_errors = BusErrors()
-        self.emcy_log = EmcyLog(names={device.node_id: name for name, device in station.devices.items()})
+        self.emcy_log = EmcyLog(names={device.node_id: name for name, device in station.devices.items() if device.node_id})
         self.trip: tuple[str, str] | None = None  # (reason, detail): the first bus-level trip of the run
         self.sync = SyncProducer(bus, period, station.sync.counter_overflow)  # the python clock's SYNC
         self.echo_clock: EchoClock | None = None  # set by use_clock when the kernel produces the SYNC
@@ -300,11 +309,17 @@ class Rig:
         return True
 
     def read(self, now: float) -> Readings:
-        """The four devices' newest values, the drive first.
+        """The newest values, the drive first, then angle, pressures and power.
 
-        :raises StaleDataError: the first device whose data is too old. :raises ProtocolError: bad statusword.
+        :raises StaleDataError: the first quantity whose data is too old. :raises ProtocolError: bad statusword.
         """
-        return Readings(self.drive.status(now), self.encoder.read(now), self.pressure.read(now), self.power_meter.read(now))
+        sensors = self.sensors
+        return Readings(self.drive.status(now), sensors.encoder(now), sensors.pressure(now), sensors.power(now))
+
+    def _sensors(self, scalings: dict[str, Scaling]) -> Sensors:
+        """The station's bindings with these device scalings (empty: EDS defaults and station overrides)."""
+        self.bindings = station_bindings(self.station.devices, self.codec, scalings, self._max_age, self.station.base_dir)
+        return Sensors(self.inbox, self.bindings)
 
     # ---- start-up (bench/startup.py): the emulator's service port, commissioning ----------------
     def _trace_startup(self, msg: can.Message) -> None:
@@ -336,7 +351,10 @@ class Rig:
                                                    "HEARTBEAT_BENCH", {"NmtState": NMT_STATE_PRE_OPERATIONAL}, timestamp=ts))
         first_problem(self.commissioned)
         scalings = scalings_from(self.station, self.commissioned)
-        self.drive.scaling, self.encoder.scaling, self.pressure.scaling = scalings.drive, scalings.encoder, scalings.pressure
+        drive = scalings[self._drive_name]
+        assert isinstance(drive, DriveScaling)
+        self.drive.scaling = drive
+        self.sensors = self._sensors(scalings)
         self.supervision_confirmed = supervision_confirmed(self.commissioned)
         self.reset_link()
         return self.commissioned

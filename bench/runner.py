@@ -464,6 +464,7 @@ def _run_one(
             rig.commission(controller.mode)  # before NMT start; a refusal ends the campaign (one line)
         finally:
             meta["commissioning"] = {name: record.as_dict() for name, record in rig.commissioned.items()}
+            meta["bindings"] = {quantity: binding.as_dict() for quantity, binding in rig.bindings.items()}
             _write_json(run_dir / "meta.json", meta)
         result = loop.run()
     finally:
@@ -724,7 +725,8 @@ def _meta(campaign: CampaignConfig, station: StationConfig, connection: Connecti
         "station": dataclasses.asdict(station),
         "interface": check_interface(station.bus).as_dict(),  # as the kernel said at this run's start-up
         "repeat": repeat,
-        "dbc": {"path": str(connection.codec.path), "sha256": _sha256(connection.codec.path)},
+        "dbc": {"path": str(connection.codec.path), "sha256": _sha256(connection.codec.path),
+                "files": [{"path": str(path), "sha256": _sha256(path)} for path in connection.codec.paths]},
         "versions": dict(_versions()),
         "git_revision": _git_revision(),
         "host": platform.node(),

@@ -41,11 +41,12 @@ class Connection:
 
 
 def make_codec(station: StationConfig) -> Codec:
-    """The station's codec: its DBC (key ``dbc``), its node IDs, and everything the bench's drivers read.
+    """The station's codec: its DBC files (key ``dbc``, merged), its node IDs, and everything the bench itself needs
+    (what its sensors read is checked by the station's bindings, :mod:`drivers.bindings`).
 
-    :raises ProtocolError: the DBC cannot be loaded or lacks a required message or signal (named, with the file).
+    :raises ProtocolError: a DBC cannot be loaded, two share a message, or one lacks a required message or signal.
     """
-    return Codec(dbc_path(station.dbc), node_ids=station.node_ids())
+    return Codec([dbc_path(name) for name in station.dbc_files], node_ids=station.node_ids())
 
 
 def connect(station: StationConfig, codec: Codec, preset: Preset | None = None) -> Connection:

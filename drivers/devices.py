@@ -7,10 +7,13 @@ The same description serves the bench (commissioning, unit scaling, supervision)
 (which device to serve, from which EDS) and the docs. Frame layouts are *not* here: they come from
 the DBC, whose PDO messages name the CANopen object behind every signal (``CANopenIndex`` /
 ``CANopenSubIndex`` signal attributes), so the DBC, the mapping written into a device and the
-codec cannot disagree.
+codec cannot disagree. Which bench quantity a device measures is here, per profile (a cia406
+encoder: ``angle_deg``; a cia404 device: its ``channels``; a dbc device: its ``signals``); the
+quantities and their bindings to DBC signals are :mod:`drivers.bindings`.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, Literal
@@ -24,6 +27,44 @@ Profile = Literal["cia402", "cia406", "cia404", "dbc"]
 COMM_LOSS_REACTIONS: Final[dict[str, int]] = {"none": 0, "fault": 1, "disable_voltage": 2, "quick_stop": 3}
 #: 0x1000 device type, low 16 bits: the device profile number.
 PROFILE_NUMBERS: Final[dict[str, int]] = {"cia402": 402, "cia406": 406, "cia404": 404}
+#: The bench's measured quantities: each required one bound to exactly one device signal, each optional at most once.
+REQUIRED_QUANTITIES: Final = ("angle_deg", "p1_bar", "p2_bar", "power_w")
+OPTIONAL_QUANTITIES: Final = ("voltage_v", "current_a", "energy_j")
+QUANTITIES: Final = REQUIRED_QUANTITIES + OPTIONAL_QUANTITIES
+#: cia404 ``channels`` keys: bench channel -> quantity
+PRESSURE_CHANNELS: Final[dict[str, str]] = {"p1": "p1_bar", "p2": "p2_bar"}
+
+
+@dataclass(frozen=True)
+class SignalBinding:
+    """A dbc device's signal bound to a bench quantity: bench value = DBC physical value · factor + offset."""
+
+    signal: str  # "MESSAGE.Signal"
+    factor: float = 1.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.signal.count(".") != 1 or not all(self.signal.split(".")):
+            raise ValueError(f"signal {self.signal!r} is not MESSAGE.Signal")
+        if self.factor == 0.0:
+            raise ValueError("factor 0 would read every value as the offset")
+
+    @property
+    def message(self) -> str:
+        return self.signal.split(".")[0]
+
+    @property
+    def signal_name(self) -> str:
+        return self.signal.split(".")[1]
+
+
+#: The lab-built power meter's binding (the default of a dbc device with dbc_node PMETER and no ``signals``).
+LAB_POWER_METER_SIGNALS: Final[dict[str, SignalBinding]] = {
+    "power_w": SignalBinding("PMETER_POWER.Power"),
+    "voltage_v": SignalBinding("PMETER_POWER.Voltage"),
+    "current_a": SignalBinding("PMETER_POWER.Current"),
+    "energy_j": SignalBinding("PMETER_ENERGY.Energy"),
+}
 
 
 @dataclass(frozen=True)
@@ -75,7 +116,7 @@ class DeviceConfig:
 
     profile: Profile
     dbc_node: str
-    node_id: int = ranged(1, 1, 127)
+    node_id: int = ranged(0, 0, 127, "CANopen node ID; 0 = none (a dbc device without one, like an IVT-S)")
     eds: str = ""  # shipped EDS name (drivers/eds/NAME.eds) or a path relative to the station file
     expect: Identity = field(default_factory=Identity)
     pdos: tuple[PdoConfig, ...] = ()  # empty: every PDO message of dbc_node in the DBC, on every SYNC
@@ -83,6 +124,7 @@ class DeviceConfig:
     heartbeat_ms: int = ranged(100, 0, 65535, "0x1017 producer heartbeat time; 0 = none")
     # cia402
     mode: Literal["csv", "cst"] = "csv"
+    role: Literal["drive", "loader"] = "drive"
     supervision: Supervision = field(default_factory=Supervision)
     velocity_rpm_per_unit: float | None = None  # None: from 0x60A9 (SI unit velocity)
     rated_torque_nm: float | None = None  # None: from 0x6076 (mN·m); torque objects are per mille of it
@@ -93,10 +135,28 @@ class DeviceConfig:
     # cia404
     channels: dict[str, int] = field(default_factory=dict)  # bench quantity (p1, p2) -> analog input sub-index
     decimals: int | None = None  # None: from 0x6132
+    # dbc
+    signals: Mapping[str, str | SignalBinding] = field(default_factory=dict)  # bench quantity -> "MESSAGE.Signal" or binding
 
     def __post_init__(self) -> None:
         if self.profile != "dbc" and not self.eds:
             raise ValueError(f"profile {self.profile} needs an eds (a shipped name or a path)")
+        if self.profile != "dbc" and not self.node_id:
+            raise ValueError(f"profile {self.profile} needs a node_id (1..127)")
+        if self.signals and self.profile != "dbc":
+            raise ValueError(f"signals: only a dbc device binds signals; a {self.profile} device binds by its profile")
+        for quantity, bound in self.signals.items():
+            if quantity not in QUANTITIES:
+                raise ValueError(f"signals: unknown quantity {quantity!r} (known: {', '.join(QUANTITIES)})")
+            if isinstance(bound, str):
+                SignalBinding(bound)  # checks the MESSAGE.Signal form
+        if self.channels and self.profile != "cia404":
+            raise ValueError(f"channels: only a cia404 device has analog input channels, not {self.profile}")
+        for channel, sub in self.channels.items():
+            if channel not in PRESSURE_CHANNELS:
+                raise ValueError(f"channels: unknown channel {channel!r} (known: {', '.join(PRESSURE_CHANNELS)})")
+            if not 1 <= sub <= 254:
+                raise ValueError(f"channels.{channel}: 0x9130 sub-index {sub} is outside 1..254")
         if self.sign not in (-1, 1):
             raise ValueError("sign must be +1 or -1")
         if self.profile == "cia402" and not (self.supervision.heartbeat_consumer_ms or self.supervision.rpdo_timeout_ms):
@@ -106,6 +166,24 @@ class DeviceConfig:
     def analog_channels(self) -> dict[str, int]:
         """cia404: bench channel -> 0x9130 sub-index; unset = p1 on input 1, p2 on input 2."""
         return self.channels or {"p1": 1, "p2": 2}
+
+    @property
+    def bound_signals(self) -> dict[str, SignalBinding]:
+        """dbc: bench quantity -> its signal; unset on the lab power meter (dbc_node PMETER): its shipped binding."""
+        if not self.signals and self.dbc_node == "PMETER":
+            return dict(LAB_POWER_METER_SIGNALS)
+        return {q: SignalBinding(b) if isinstance(b, str) else b for q, b in self.signals.items()}
+
+    @property
+    def quantities(self) -> tuple[str, ...]:
+        """The bench quantities this device measures (by profile), in binding order."""
+        if self.profile == "cia406":
+            return ("angle_deg",)
+        if self.profile == "cia404":
+            return tuple(PRESSURE_CHANNELS[channel] for channel in self.analog_channels)
+        if self.profile == "dbc":
+            return tuple(self.bound_signals)
+        return ()
 
 
 @dataclass(frozen=True)
@@ -140,7 +218,7 @@ def default_devices() -> dict[str, DeviceConfig]:
                               expect=Identity(device_type=0x00020192)),
         "encoder": DeviceConfig(profile="cia406", dbc_node="ENCODER", node_id=2, eds="generic_cia406",
                                 expect=Identity(device_type=0x00010196)),
-        "pmeter": DeviceConfig(profile="dbc", dbc_node="PMETER", node_id=3),
+        "pmeter": DeviceConfig(profile="dbc", dbc_node="PMETER", node_id=3, signals=dict(LAB_POWER_METER_SIGNALS)),
         "press": DeviceConfig(profile="cia404", dbc_node="PRESS", node_id=4, eds="generic_cia404",
                               expect=Identity(device_type=0x00020194), channels={"p1": 1, "p2": 2}),
     }

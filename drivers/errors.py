@@ -24,7 +24,15 @@ class DeviceTimeoutError(DeviceError, TimeoutError):
 
 
 class StaleDataError(DeviceError):
-    """The newest value of a sensor is older than its allowed age (or never arrived)."""
+    """The newest value of a sensor is older than its allowed age (or never arrived).
+
+    ``quantity`` and ``device`` name the bench quantity and the station's device when a binding read it.
+    """
+
+    def __init__(self, message: str, quantity: str = "", device: str = "") -> None:
+        super().__init__(message)
+        self.quantity = quantity
+        self.device = device
 
 
 class TransportError(DeviceError, OSError):

@@ -13,7 +13,7 @@ CANopen). The counter wraps at 2**length of its signal. ``tests/test_protocol.py
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal, NamedTuple
@@ -30,23 +30,14 @@ COUNTER: Final = "COUNTER"
 CRC: Final = "CRC"
 SYNC: Final = "SYNC"
 
-#: Messages and signals the bench uses; a DBC without them is refused at start.
+#: Messages and signals the bench itself always uses; a DBC without them is refused at start. What the
+#: bench reads from its sensors is not here: each station's bindings (:mod:`drivers.bindings`) name it.
 REQUIRED_SIGNALS: Final[Mapping[str, tuple[str, ...]]] = {
     "NMT": ("NmtCommand", "NmtNodeId"),
     SYNC: (),
     "DRIVE_RPDO1": ("Controlword", "TargetVelocity", "TargetTorque"),
     "DRIVE_TPDO1": ("Statusword", "VelocityActual", "TorqueActual"),
     "DRIVE_TPDO2": ("ErrorCode", "ModeDisplay"),
-    "ENCODER_TPDO1": ("Position",),
-    "PMETER_POWER": ("Voltage", "Current", "Power", COUNTER, CRC),
-    "PMETER_ENERGY": ("Energy", COUNTER, CRC),
-    "PRESS_TPDO1": ("Pressure1", "Pressure2"),
-    "EMCY_ENCODER": ("ErrorCode",),
-    "EMCY_PRESS": ("ErrorCode",),
-    "HEARTBEAT_1": ("NmtState",),
-    "HEARTBEAT_2": ("NmtState",),
-    "HEARTBEAT_3": ("NmtState",),
-    "HEARTBEAT_4": ("NmtState",),
     "HEARTBEAT_BENCH": ("NmtState",),
 }
 
@@ -130,7 +121,8 @@ class Decoded(NamedTuple):
 class Codec:
     """Encode and decode every message of the DBC, with strict ranges and each message's integrity policy.
 
-    :param dbc_path: the DBC to load (default: the project's own).
+    :param dbc_path: the DBC to load (default: the project's own), or several merged into one database
+        (a station's own devices beside the shipped ones); a message name or frame ID in two files is refused.
     :param required: messages and signals that must exist; a missing one raises :class:`ProtocolError`.
     :param node_ids: CANopen node IDs that differ from the DBC's ``NodeId`` attributes; the COB-IDs of
         that node's messages move with it (COB-ID = function code + node ID), as on a real CANopen bus.
@@ -139,29 +131,47 @@ class Codec:
 
     def __init__(
         self,
-        dbc_path: Path | str = DBC_PATH,
+        dbc_path: Path | str | Sequence[Path | str] = DBC_PATH,
         required: Mapping[str, Iterable[str]] = REQUIRED_SIGNALS,
         node_ids: Mapping[str, int] | None = None,
     ) -> None:
-        self.path = Path(dbc_path)
-        try:
-            db = cantools.database.load_file(str(self.path), strict=True)
-        except (OSError, CantoolsError) as error:
-            raise ProtocolError(f"{self.path}: cannot load the DBC: {error}") from error
-        if not isinstance(db, cantools.database.Database):  # a .cdd/.odx file loads as a diagnostics database
-            raise ProtocolError(f"{self.path}: not a CAN database (DBC)")
-        self.database = db
-        specs = [_message_spec(message, self.path) for message in db.messages]
+        self.paths = tuple(Path(p) for p in ((dbc_path,) if isinstance(dbc_path, (str, Path)) else dbc_path))
+        if not self.paths:
+            raise ProtocolError("no DBC file given")
+        self.path = self.paths[0]
+        #: the files, as errors name them
+        self.source = " + ".join(str(p) for p in self.paths)
+        specs: list[MessageSpec] = []
+        messages: list[cantools.database.can.Message] = []
+        nodes: dict[str, cantools.database.can.Node] = {}
+        where: dict[str, Path] = {}  # message name -> its file
+        by_id: dict[int, str] = {}
+        for path in self.paths:
+            db = _load_dbc(path)
+            for message in db.messages:
+                if message.name in where:
+                    raise ProtocolError(f"{path}: message {message.name} is also in {where[message.name]}: "
+                                        f"merged DBC files define each message once")
+                if message.frame_id in by_id:
+                    other = by_id[message.frame_id]
+                    raise ProtocolError(f"{path}: {message.name} has frame ID 0x{message.frame_id:X}, as {other} in "
+                                        f"{where[other]}: merged DBC files must not share a frame ID")
+                where[message.name], by_id[message.frame_id] = path, message.name
+                messages.append(message)
+                specs.append(_message_spec(message, path))
+            for dbc_node in db.nodes:
+                nodes.setdefault(dbc_node.name, dbc_node)
+        self.database = cantools.database.Database(messages=messages, nodes=list(nodes.values()), strict=True)
         self._check_required(required, {spec.name: spec for spec in specs})  # first: the most telling error for a wrong DBC
         dbc_node_ids = {
-            node.name: int(node.dbc.attributes["NodeId"].value)
-            for node in db.nodes
-            if node.dbc is not None and "NodeId" in node.dbc.attributes
+            name: int(parsed.dbc.attributes["NodeId"].value)
+            for name, parsed in nodes.items()
+            if parsed.dbc is not None and "NodeId" in parsed.dbc.attributes
         }
         self.node_ids: dict[str, int] = dict(dbc_node_ids)
         for node, node_id in (node_ids or {}).items():
             if node not in dbc_node_ids:
-                raise ProtocolError(f"{self.path}: no CANopen node {node!r} (nodes: {', '.join(dbc_node_ids)})")
+                raise ProtocolError(f"{self.source}: no CANopen node {node!r} (nodes: {', '.join(dbc_node_ids)})")
             if not 1 <= node_id <= 127:
                 raise ProtocolError(f"node {node}: CANopen node ID {node_id} is outside 1..127")
             self.node_ids[node] = node_id
@@ -170,7 +180,7 @@ class Codec:
         for parsed in specs:
             spec = _remap(parsed, dbc_node_ids, self.node_ids)
             if spec.frame_id in self._by_id:
-                raise ProtocolError(f"{self.path}: {spec.name} and {self._by_id[spec.frame_id].name} share 0x{spec.frame_id:X}")
+                raise ProtocolError(f"{self.source}: {spec.name} and {self._by_id[spec.frame_id].name} share 0x{spec.frame_id:X}")
             self._by_name[spec.name] = spec
             self._by_id[spec.frame_id] = spec
         self._sync_id = self._by_name[SYNC].frame_id if SYNC in self._by_name else -1
@@ -183,13 +193,13 @@ class Codec:
             signals = tuple(wanted)
             spec = by_name.get(name)
             if spec is None:
-                raise ProtocolError(f"{self.path}: required message {name} is missing (the bench reads {', '.join(signals) or 'it'})")
+                raise ProtocolError(f"{self.source}: required message {name} is missing (the bench reads {', '.join(signals) or 'it'})")
             have = {s.name for s in spec.signals}
             for signal in signals:
                 if signal not in have:
-                    raise ProtocolError(f"{self.path}: message {name} lacks required signal {signal}")
+                    raise ProtocolError(f"{self.source}: message {name} lacks required signal {signal}")
             if CRC in signals and not spec.protected:
-                raise ProtocolError(f"{self.path}: message {name} must be E2E-protected (a DataID attribute, COUNTER and CRC)")
+                raise ProtocolError(f"{self.source}: message {name} must be E2E-protected (a DataID attribute, COUNTER and CRC)")
 
     # -- lookups -------------------------------------------------------------------------------
     @property
@@ -200,7 +210,10 @@ class Codec:
         try:
             return self._by_name[name]
         except KeyError:
-            raise ProtocolError(f"no message {name!r} in {self.path.name}") from None
+            raise ProtocolError(f"no message {name!r} in {' + '.join(p.name for p in self.paths)}") from None
+
+    def has(self, name: str) -> bool:
+        return name in self._by_name
 
     def spec_by_id(self, frame_id: int) -> MessageSpec | None:
         return self._by_id.get(frame_id)
@@ -272,6 +285,17 @@ class Codec:
         return Decoded(spec, values, int(values[COUNTER]) if spec.counter_modulo else None, msg.timestamp)
 
 
+def _load_dbc(path: Path) -> cantools.database.Database:
+    """One DBC file, strictly parsed; errors name the file."""
+    try:
+        db = cantools.database.load_file(str(path), strict=True)
+    except (OSError, CantoolsError) as error:
+        raise ProtocolError(f"{path}: cannot load the DBC: {error}") from error
+    if not isinstance(db, cantools.database.Database):  # a .cdd/.odx file loads as a diagnostics database
+        raise ProtocolError(f"{path}: not a CAN database (DBC)")
+    return db
+
+
 class CounterCheck:
     """Receiver-side alive-counter supervision, one state per frame id, for every message with a COUNTER.
 
@@ -323,10 +347,20 @@ def sync_counter(msg: can.Message) -> int | None:
 
 def heartbeat_name(codec: Codec, node: str) -> str:
     """The heartbeat message of ``node`` (named HEARTBEAT_n in the DBC)."""
-    for spec in codec.sent_by(node):
-        if spec.name.startswith("HEARTBEAT"):
-            return spec.name
-    raise ProtocolError(f"node {node} sends no heartbeat")
+    name = find_heartbeat(codec, node)
+    if name is None:
+        raise ProtocolError(f"node {node} sends no heartbeat")
+    return name
+
+
+def find_heartbeat(codec: Codec, node: str) -> str | None:
+    """The heartbeat message of ``node``, None when its DBC gives it none (a non-CANopen device, like an IVT-S)."""
+    return next((spec.name for spec in codec.sent_by(node) if spec.name.startswith("HEARTBEAT")), None)
+
+
+def has_nmt(codec: Codec, node: str) -> bool:
+    """``node`` obeys NMT: the DBC lists it among the NMT message's receivers (an IVT-S does not: it runs from power-up)."""
+    return codec.has("NMT") and node in codec.spec("NMT").receivers
 
 
 Encoder = Callable[[Mapping[str, float], int | None], bytes]

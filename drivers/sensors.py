@@ -1,23 +1,25 @@
-"""Rudder-angle encoder, DC power meter and chamber-pressure drivers: newest value, its age, its status.
+"""The bench's sensor quantities (rudder angle, chamber pressures, DC power) read through the station's bindings.
 
-Each ``read(now)`` raises :class:`~drivers.errors.StaleDataError` when the newest valid frame is
-older than the allowed age (a few cycle times, taken from the DBC by the owner), so a dead sensor
-can never be mistaken for a steady one. Encoder and pressure PDOs carry raw device units (counts,
-analog values with decimals), converted by the device's :mod:`drivers.scaling` record; their
-status is the device's EMCY: ``ok`` is false while its newest EMCY reports an error (code not 0).
+Each quantity comes from the one device signal :mod:`drivers.bindings` binds it to, converted into
+bench units (deg, bar, W, V, A, J) by that binding. A required quantity read older than its
+binding's stale age raises :class:`~drivers.errors.StaleDataError` naming the quantity and the
+device, so a dead sensor can never be mistaken for a steady one; optional ones (voltage, current,
+energy) are the newest value or NaN/None. A device's status is its EMCY: ``ok`` is false while its
+newest EMCY reports an error (code not 0). p1 and p2 may come from two transmitters: the reading's
+age is the older one's and ``ok`` needs both.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
+from drivers.bindings import Binding, station_bindings
 from drivers.channel import Inbox
 from drivers.devices import DeviceConfig
-from drivers.errors import ProtocolError, StaleDataError
+from drivers.errors import StaleDataError
 from drivers.protocol import Codec
-from drivers.scaling import EncoderScaling, PressureScaling, drive_scaling, encoder_scaling, pressure_scaling
-
-CIA404_AI_VALUE = 0x9130  # analog input process value, one sub-index per channel
+from drivers.scaling import DriveScaling, drive_scaling
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,10 +31,10 @@ class EncoderReading:
 
 @dataclass(frozen=True, slots=True)
 class PowerReading:
-    voltage_v: float
+    voltage_v: float  # NaN when unbound or not received yet
     current_a: float
     power_w: float
-    energy_j: float | None  # newest PMETER_ENERGY, None until the first one
+    energy_j: float | None  # newest energy, None until the first one (or unbound)
     age_s: float
 
 
@@ -44,108 +46,76 @@ class PressureReading:
     age_s: float
 
 
-def _no_error(inbox: Inbox, emcy: str) -> bool:
-    sample = inbox.latest(emcy)
-    return sample is None or int(sample.values["ErrorCode"]) == 0
+class Sensors:
+    """Readers of the bound quantities on one :class:`~drivers.channel.Inbox`."""
 
-
-class Encoder:
-    MESSAGE = "ENCODER_TPDO1"
-    EMCY = "EMCY_ENCODER"
-
-    def __init__(self, inbox: Inbox, max_age_s: float, scaling: EncoderScaling) -> None:
+    def __init__(self, inbox: Inbox, bindings: Mapping[str, Binding]) -> None:
         self.inbox = inbox
-        self.max_age_s = max_age_s
-        self.scaling = scaling
+        self.bindings = dict(bindings)
+        self._angle, self._p1, self._p2, self._power = (bindings[q] for q in ("angle_deg", "p1_bar", "p2_bar", "power_w"))
 
-    def read(self, now: float) -> EncoderReading:
-        sample = self.inbox.fresh(self.MESSAGE, now, self.max_age_s)
-        return EncoderReading(
-            angle_deg=self.scaling.angle_deg(int(sample.values["Position"])),
-            ok=_no_error(self.inbox, self.EMCY),
-            age_s=now - sample.rx_time,
-        )
+    def _fresh(self, binding: Binding, now: float) -> tuple[float, float]:
+        try:
+            sample = self.inbox.fresh(binding.message, now, binding.max_age_s)
+        except StaleDataError as error:
+            raise StaleDataError(f"{binding.quantity} from {binding.device}: {error}", binding.quantity,
+                                 binding.device) from None
+        return binding.to_bench(sample.values[binding.signal]), now - sample.rx_time
 
+    def _ok(self, binding: Binding) -> bool:
+        if binding.emcy is None:
+            return True
+        sample = self.inbox.latest(binding.emcy)
+        return sample is None or int(sample.values["ErrorCode"]) == 0
 
-class PowerMeter:
-    MESSAGE = "PMETER_POWER"
-    ENERGY = "PMETER_ENERGY"
+    def latest(self, quantity: str) -> float | None:
+        """The newest value of ``quantity`` in bench units, None when unbound or not received yet."""
+        binding = self.bindings.get(quantity)
+        sample = self.inbox.latest(binding.message) if binding is not None else None
+        return binding.to_bench(sample.values[binding.signal]) if binding is not None and sample is not None else None
 
-    def __init__(self, inbox: Inbox, max_age_s: float) -> None:
-        self.inbox = inbox
-        self.max_age_s = max_age_s
+    def encoder(self, now: float) -> EncoderReading:
+        angle, age = self._fresh(self._angle, now)
+        return EncoderReading(angle, self._ok(self._angle), age)
 
-    def read(self, now: float) -> PowerReading:
-        sample = self.inbox.fresh(self.MESSAGE, now, self.max_age_s)
-        energy = self.inbox.latest(self.ENERGY)
-        return PowerReading(
-            voltage_v=float(sample.values["Voltage"]),
-            current_a=float(sample.values["Current"]),
-            power_w=float(sample.values["Power"]),
-            energy_j=float(energy.values["Energy"]) if energy is not None else None,
-            age_s=now - sample.rx_time,
-        )
+    def pressure(self, now: float) -> PressureReading:
+        p1, age1 = self._fresh(self._p1, now)
+        p2, age2 = self._fresh(self._p2, now)
+        return PressureReading(p1, p2, self._ok(self._p1) and self._ok(self._p2), max(age1, age2))
 
-
-class PressureSensor:
-    """p1 and p2 from the analog-input channels the station names (``channels``: p1/p2 -> 0x9130 sub-index)."""
-
-    MESSAGE = "PRESS_TPDO1"
-    EMCY = "EMCY_PRESS"
-
-    def __init__(self, inbox: Inbox, max_age_s: float, scaling: PressureScaling, channels: Mapping[str, int]) -> None:
-        self.inbox = inbox
-        self.max_age_s = max_age_s
-        self.scaling = scaling
-        self.signals = pressure_signals(inbox.codec, channels)
-
-    def read(self, now: float) -> PressureReading:
-        sample = self.inbox.fresh(self.MESSAGE, now, self.max_age_s)
-        values = sample.values
-        bar = self.scaling.bar
-        return PressureReading(
-            p1_bar=bar("p1", int(values[self.signals["p1"]])),
-            p2_bar=bar("p2", int(values[self.signals["p2"]])),
-            ok=_no_error(self.inbox, self.EMCY),
-            age_s=now - sample.rx_time,
-        )
-
-
-def pressure_signals(codec: Codec, channels: Mapping[str, int]) -> dict[str, str]:
-    """Bench channel (p1, p2) -> the PRESS_TPDO1 signal that maps its 0x9130 sub-index.
-
-    :raises ProtocolError: a channel no signal of the DBC maps.
-    """
-    spec = codec.spec(PressureSensor.MESSAGE)
-    by_sub = {sig.od_subindex: sig.name for sig in spec.signals if sig.od_index == CIA404_AI_VALUE}
-    missing = [f"{name} (sub {sub})" for name, sub in channels.items() if sub not in by_sub]
-    if missing or not {"p1", "p2"} <= set(channels):
-        raise ProtocolError(f"{spec.name}: no signal maps 0x{CIA404_AI_VALUE:04X} for channel(s) {missing or 'p1/p2'}")
-    return {name: by_sub[sub] for name, sub in channels.items()}
+    def power(self, now: float) -> PowerReading:
+        power, age = self._fresh(self._power, now)
+        voltage, current = self.latest("voltage_v"), self.latest("current_a")
+        nan = float("nan")
+        return PowerReading(nan if voltage is None else voltage, nan if current is None else current, power,
+                            self.latest("energy_j"), age)
 
 
 class BenchUnits:
-    """Raw PDO signals in bench units (rpm, N·m, deg, bar) for tools that read frames without the drivers
-    (``bench replay``, ``bench live``); signals not listed here are already in bench units."""
+    """Raw signals in bench units (rpm, N·m, deg, bar, W, J) for tools that read frames without the drivers
+    (``bench replay``, ``bench live``): the drive's PDOs by its scaling, the sensors by their bindings;
+    other signals are already in bench units. ``sources``: quantity -> (message, signal)."""
 
-    def __init__(self, codec: Codec, devices: Mapping[str, DeviceConfig]) -> None:
-        by_node = {device.dbc_node: device for device in devices.values()}
-        drive, encoder = drive_scaling(by_node["DRIVE"]), encoder_scaling(by_node["ENCODER"])
-        pressure = pressure_scaling(by_node["PRESS"])
-        self._convert: dict[tuple[str, str], Callable[[int], float]] = {
-            ("DRIVE_TPDO1", "VelocityActual"): drive.rpm,
-            ("DRIVE_TPDO1", "TorqueActual"): drive.torque_nm,
-            ("DRIVE_RPDO1", "TargetVelocity"): drive.rpm,
-            ("DRIVE_RPDO1", "TargetTorque"): drive.torque_nm,
-            ("ENCODER_TPDO1", "Position"): encoder.angle_deg,
+    def __init__(self, bindings: Mapping[str, Binding], drive: DriveScaling) -> None:
+        self._convert: dict[tuple[str, str], Callable[[float], float]] = {
+            ("DRIVE_TPDO1", "VelocityActual"): lambda raw: drive.rpm(int(raw)),
+            ("DRIVE_TPDO1", "TorqueActual"): lambda raw: drive.torque_nm(int(raw)),
+            ("DRIVE_RPDO1", "TargetVelocity"): lambda raw: drive.rpm(int(raw)),
+            ("DRIVE_RPDO1", "TargetTorque"): lambda raw: drive.torque_nm(int(raw)),
         }
-        for channel, signal in pressure_signals(codec, by_node["PRESS"].analog_channels).items():
-            self._convert[(PressureSensor.MESSAGE, signal)] = lambda raw, c=channel: pressure.bar(c, raw)  # type: ignore[misc]
-        self.pressure_signal = pressure_signals(codec, by_node["PRESS"].analog_channels)
+        for binding in bindings.values():
+            self._convert[(binding.message, binding.signal)] = binding.to_bench
+        self.sources = {quantity: (b.message, b.signal) for quantity, b in bindings.items()}
+
+    @classmethod
+    def for_devices(cls, codec: Codec, devices: Mapping[str, DeviceConfig], base_dir: Path | None = None) -> BenchUnits:
+        """Scaled as the devices' EDS defaults and station overrides say (nothing is read from a device)."""
+        drive = next(d for d in devices.values() if d.profile == "cia402" and d.role == "drive")
+        return cls(station_bindings(devices, codec, base_dir=base_dir), drive_scaling(drive, base_dir=base_dir))
 
     def value(self, message: str, signal: str, raw: float) -> float:
         convert = self._convert.get((message, signal))
-        return convert(int(raw)) if convert is not None else float(raw)
+        return convert(raw) if convert is not None else float(raw)
 
 
-__all__ = ["BenchUnits", "Encoder", "EncoderReading", "PowerMeter", "PowerReading", "PressureReading", "PressureSensor", "StaleDataError"]
+__all__ = ["BenchUnits", "EncoderReading", "PowerReading", "PressureReading", "Sensors", "StaleDataError"]

@@ -126,8 +126,26 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     try:
         instance = cls(**kwargs)
     except (ValueError, TypeError) as error:
-        raise ConfigError(_where(source, path, data), str(error)) from None
+        raise _keyed(source, path, data, str(error)) from None
     return instance
+
+
+def _keyed(source: str, path: str, data: Mapping[str, Any], message: str) -> ConfigError:
+    """A check of the whole object whose message starts with a key path (``devices.press.channels: ...``)
+    is reported at that key's line; any other message at the object's."""
+    head, sep, rest = message.partition(": ")
+    keys = head.split(".")
+    if not sep or " " in head or keys[0] not in data:
+        return ConfigError(_where(source, path, data), message)
+    node: Any = data
+    line = None
+    for key in keys:
+        if not isinstance(node, Mapping) or key not in node:
+            break
+        line = getattr(node, "key_lines", {}).get(key, line)
+        node = node[key]
+    full = f"{path}.{head}" if path else head
+    return ConfigError(f"{source}{f', line {line}' if line else ''}, key {full}", rest)
 
 
 def _convert(hint: Any, value: Any, source: str, path: str, where: str) -> Any:

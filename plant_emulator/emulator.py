@@ -8,13 +8,17 @@
 - lock-step (tests, in process): call :meth:`Emulator.handle` / :meth:`Emulator.pump` directly, or
   :meth:`Emulator.advance` to move the plant without any SYNC.
 
-The drive, encoder and pressure transmitter are :class:`~plant_emulator.devices.EmulatedDevice`\\ s
-built from their station's EDS (shipped defaults: a real drive's power-up state, RPDO1/TPDO1 per
-CiA-402's predefined set, 0x1016 empty, 0x1017 = 0): SDO and NMT are answered at once in every
-clock mode, TPDOs are packed from each device's current mapping, and communication loss is
-supervised exactly as the master configured it (nothing is hard-wired). The lab-built power meter
-keeps its DBC frames (E2E counter + CRC, NMT, heartbeat, no SDO). The service port (reset, preset,
-clock mode, version, SYNC period) is the SDO server of a simulator node (default node ID 126).
+Every device of the station is served by its profile: the steering drive (cia402, role drive),
+encoders (cia406) and pressure transmitters (cia404, their bound channels) are
+:class:`~plant_emulator.devices.EmulatedDevice`\\ s built from their station's EDS (shipped
+defaults: a real drive's power-up state, RPDO1/TPDO1 per CiA-402's predefined set, 0x1016 empty,
+0x1017 = 0): SDO and NMT are answered at once in every clock mode, TPDOs are packed from each
+device's current mapping, and communication loss is supervised exactly as the master configured it
+(nothing is hard-wired). A ``dbc`` device (the lab-built power meter, an IVT-S) sends the DBC
+messages its station binds (:class:`~plant_emulator.nodes.DbcDevice`), with counters/E2E as its DBC
+says, and NMT and a heartbeat only if its DBC has them. Devices of the DBC the station does not list
+are not served. The service port (reset, preset, clock mode, version, SYNC period) is the SDO
+server of a simulator node (default node ID 126).
 """
 from __future__ import annotations
 
@@ -30,15 +34,15 @@ from typing import Final, Literal
 import can
 import numpy as np
 
+from drivers.bindings import Binding, check_quantities, station_bindings
 from drivers.channel import Inbox, Outbox
 from drivers.devices import DeviceConfig, default_devices, eds_path
-from drivers.protocol import Codec, MessageSpec, heartbeat_name
-from drivers.sensors import pressure_signals
+from drivers.protocol import Codec, MessageSpec, find_heartbeat, has_nmt
 from plant_emulator import model as m
 from plant_emulator.devices import DeviceBus, EmulatedDevice, SimulatorNode
 from plant_emulator.faults import Fault, FaultInjector
 from plant_emulator.loads import LoadModel
-from plant_emulator.nodes import DriveModel, EncoderModel, PowerMeterNode, PressureModel
+from plant_emulator.nodes import DbcDevice, DriveModel, EncoderModel, PressureModel
 from plant_emulator.params import Preset, load_preset, shipped_presets
 from plant_emulator.plant import Plant
 
@@ -63,7 +67,9 @@ def emulator_version() -> str:
 
 @dataclass
 class _Cyclic:
+    device: DbcDevice
     spec: MessageSpec
+    bindings: tuple[Binding, ...]
     next_due: float
 
 
@@ -92,15 +98,13 @@ class Emulator:
     ) -> None:
         self.bus = bus
         self.configs = dict(devices or default_devices())
+        check_quantities(self.configs)
         self.base_dir = base_dir
         self.quirks = frozenset(quirks)
-        by_node = {config.dbc_node: config for config in self.configs.values()}
-        for node in ("DRIVE", "ENCODER", "PMETER", "PRESS"):
-            if node not in by_node:
-                raise ValueError(f"the emulator serves DRIVE, ENCODER, PMETER and PRESS; no device has dbc_node {node}")
-        self.devices = by_node
+        self.devices = {config.dbc_node: config for config in self.configs.values()}
         self.realtime_tick_s = realtime_tick_s
         self.codec = codec or Codec()
+        self.bindings = station_bindings(self.configs, self.codec, base_dir=base_dir)
         self.clock = clock
         self.sync_period_s = sync_period_s
         self._presets = {p.name: p for p in (preset, *extra_presets)}
@@ -116,8 +120,8 @@ class Emulator:
             self._emit, presets=sorted({*shipped_presets(), *self._presets}), preset=preset.name, clock=clock,
             version=emulator_version(), sync_period_us=round(sync_period_s * 1e6), on_command=self._service,
             drive_statusword=lambda: self.drive.statusword(self.plant), node_id=simulator_node_id)
-        self.inbox = Inbox(self.codec, ("NMT",))  # the power meter's NMT (it has no object dictionary)
-        self.outbox = Outbox(self.codec, bus, "PMETER")
+        self.inbox = Inbox(self.codec, ("NMT",))  # the dbc devices' NMT (they have no object dictionary)
+        self.outboxes = {c.dbc_node: Outbox(self.codec, bus, c.dbc_node) for c in self.configs.values() if c.profile == "dbc"}
         self._build(preset)
         self.syncs = 0
 
@@ -160,35 +164,71 @@ class Emulator:
                               on_nmt=lambda command: self._nmt_obeyed(dbc_node, command))
 
     def _build(self, preset: Preset) -> None:
+        """Every device of the station by its profile, on a fresh plant (noise generators seeded per kind)."""
         self.preset = preset
         self.plant = Plant(preset)
-        seed = preset.sensors.seed
-        by_node = self.devices
-        self.drive: DriveModel = DriveModel("DRIVE", self._device("DRIVE"), by_node["DRIVE"], self.quirks)
-        self.encoder: EncoderModel = EncoderModel("ENCODER", self._device("ENCODER"), by_node["ENCODER"],
-                                    noise_deg=preset.sensors.angle_noise_deg, rng=np.random.default_rng(seed))
-        self.pmeter = PowerMeterNode("PMETER", by_node["PMETER"].node_id, noise_w=preset.sensors.power_noise_w,
-                                     rng=np.random.default_rng(seed + 1))
-        press = by_node["PRESS"]
-        self.pressure: PressureModel = PressureModel("PRESS", self._device("PRESS"), press,
-                                      signals=pressure_signals(self.codec, press.analog_channels),
-                                      noise_bar=preset.sensors.pressure_noise_bar, rng=np.random.default_rng(seed + 2))
-        self.models: dict[str, DeviceModel] = {"DRIVE": self.drive, "ENCODER": self.encoder, "PRESS": self.pressure}
-        self.device_bus = DeviceBus([self.drive.device, self.encoder.device, self.pressure.device], self._on_sync)
+        sensors, seed = preset.sensors, preset.sensors.seed
+        pressure_rng = np.random.default_rng(seed + 2)  # one stream: p1 then p2 each SYNC, whichever device reads them
+        self.encoder: EncoderModel | None = None
+        self.pressure: PressureModel | None = None  # the transmitter of p1 (the fault injector's)
+        self.encoders: list[EncoderModel] = []
+        self.pressures: list[PressureModel] = []
+        self.dbc_devices: list[DbcDevice] = []
+        self.models: dict[str, DeviceModel] = {}
+        by_device: dict[str, list[Binding]] = {}
+        for binding in self.bindings.values():
+            by_device.setdefault(binding.device, []).append(binding)
+        for name, config in self.configs.items():
+            node, bound = config.dbc_node, by_device.get(name, [])
+            if config.profile == "cia402" and config.role == "drive":
+                self.drive: DriveModel = DriveModel(node, self._device(node), config, self.quirks)
+                self.models[node] = self.drive
+            elif config.profile == "cia406":
+                encoder = EncoderModel(node, self._device(node), config, noise_deg=sensors.angle_noise_deg,
+                                       rng=np.random.default_rng(seed), message=bound[0].message, signal=bound[0].signal)
+                self.encoders.append(encoder)
+                self.models[node] = encoder
+                self.encoder = self.encoder or encoder
+            elif config.profile == "cia404":
+                pressure = PressureModel(node, self._device(node), config,
+                                         signals={b.quantity.removesuffix("_bar"): b.signal for b in bound},
+                                         message=bound[0].message, noise_bar=sensors.pressure_noise_bar, rng=pressure_rng)
+                self.pressures.append(pressure)
+                self.models[node] = pressure
+                if "p1" in pressure.signals or self.pressure is None:
+                    self.pressure = pressure
+            elif config.profile == "dbc":
+                sends = []
+                for spec in self.codec.sent_by(node):
+                    carried = tuple(b for b in bound if b.message == spec.name)
+                    if carried:
+                        sends.append((spec, carried))
+                self.dbc_devices.append(DbcDevice(node, config.node_id, sends=sends, heartbeat=find_heartbeat(self.codec, node),
+                                                  obeys_nmt=has_nmt(self.codec, node), noise_w=sensors.power_noise_w,
+                                                  rng=np.random.default_rng(seed + 1)))
+        self.device_bus = DeviceBus([model.device for model in self.models.values()], self._on_sync)
         self._sdo_targets = {0x600 + model.node_id: model for model in self.models.values()}
         self._simulator_ids = frozenset({0x600 + self.simulator.node_id, 0x000})
-        self._own_ids = self.codec.ids_sent_by("PMETER") | {0x580 + self.simulator.node_id, 0x700 + self.simulator.node_id}
-        self._pmeter_heartbeat = heartbeat_name(self.codec, "PMETER")
-        self._pmeter_on_sync = tuple(s for s in self.codec.sent_by("PMETER") if s.send_type == "OnSync")
-        self._cyclic = [_Cyclic(spec, 0.0) for spec in self.codec.sent_by("PMETER")
-                        if spec.cycle_time_s and spec.send_type == "Cyclic"]
+        self._own_ids = frozenset().union(*(self.codec.ids_sent_by(d.name) for d in self.dbc_devices)) \
+            | {0x580 + self.simulator.node_id, 0x700 + self.simulator.node_id}
+        self._dbc_on_sync = [(device, spec, bindings) for device in self.dbc_devices for spec, bindings in device.sends
+                             if spec.send_type == "OnSync"]
+        self._cyclic = [_Cyclic(device, spec, bindings, 0.0) for device in self.dbc_devices
+                        for spec, bindings in self._dbc_messages(device) if spec.cycle_time_s and spec.send_type == "Cyclic"]
         self.plant_defaults = self.plant.u.copy()  # what plant faults restore when they end
+
+    def _dbc_messages(self, device: DbcDevice) -> list[tuple[MessageSpec, tuple[Binding, ...]]]:
+        """What a dbc device sends, in the DBC's order: its bound messages and its heartbeat."""
+        carried = {spec.name: tuple(bindings) for spec, bindings in device.sends}
+        return [(spec, carried.get(spec.name, ())) for spec in self.codec.sent_by(device.name)
+                if spec.name in carried or spec.name == device.heartbeat]
 
     def reset(self, preset: Preset | None = None) -> None:
         """Start over: fresh plant (optionally another preset), every device powers up again (boot-ups follow)."""
         self._build(preset or self.preset)
         self._load_t0 = 0.0  # a fresh plant's clock starts again
-        self.outbox.reset_counters()
+        for outbox in self.outboxes.values():
+            outbox.reset_counters()
         self.inbox.forget()
         self.syncs = 0
         self.start(simulator=False)
@@ -243,15 +283,15 @@ class Emulator:
                 return
             decoded = self.inbox.feed(msg, now)
             if decoded is not None:
-                self._pmeter_nmt(int(decoded.values["NmtCommand"]), int(decoded.values["NmtNodeId"]), now)
+                self._dbc_nmt(int(decoded.values["NmtCommand"]), int(decoded.values["NmtNodeId"]), now)
         if can_id == SYNC_ID:
             self._sync_ok = msg.dlc <= 1  # a longer frame is no SYNC: the devices raise EMCY 0x8240, the plant waits
         self.device_bus.handle(msg, now)
         model = self._sdo_targets.get(can_id)
         if model is self.drive:
             self.drive.refresh()  # 0x6061 follows 0x6060 at once
-        elif model is self.encoder:
-            self.encoder.preset_check(self.plant.angle_deg)
+        elif isinstance(model, EncoderModel):
+            model.preset_check(self.plant.angle_deg)
 
     def pump(self) -> int:
         """Handle every frame already waiting on the bus, without blocking; return how many."""
@@ -275,38 +315,41 @@ class Emulator:
             self.drive.publish(self.plant)
         now = self.now()
         self._publish_sensors()
-        if self.pmeter.operational:
-            for spec in self._pmeter_on_sync:
-                self._send_pmeter(spec, now)
+        for device, spec, bindings in self._dbc_on_sync:
+            if device.operational:
+                self._send_dbc(device, spec, bindings, now)
         return now
 
     def _publish_sensors(self) -> None:
         """Sensor values sampled for this SYNC's PDOs (noise drawn only while the device is operational)."""
         angle = self.plant.angle_deg
-        if self.encoder.operational:
-            values = {"Position": float(self.encoder.position(angle))}
-            if self.injector is not None:
-                values = self.injector.values("ENCODER_TPDO1", values)
-            self.encoder.publish(int(values["Position"]))
-        if self.pressure.operational:
-            values = self.pressure.values(self.plant)
-            if self.injector is not None:
-                values = self.injector.values("PRESS_TPDO1", values)
-            self.pressure.publish(values)
+        for encoder in self.encoders:
+            if encoder.operational:
+                values = {encoder.signal: float(encoder.position(angle))}
+                if self.injector is not None:
+                    values = self.injector.values(encoder.message, values)
+                encoder.publish(int(values[encoder.signal]))
+        for pressure in self.pressures:
+            if pressure.operational:
+                values = pressure.values(self.plant)
+                if self.injector is not None:
+                    values = self.injector.values(pressure.message, values)
+                pressure.publish(values)
 
     def _comm_loss(self, dbc_node: str, code: int, reaction: int) -> None:
         log.info("%s: communication loss 0x%04X, reaction %d", dbc_node, code, reaction)
-        if dbc_node == "DRIVE":
+        if self.models.get(dbc_node) is self.drive:
             self.drive.on_comm_loss(code, reaction, self.now())
 
     def _nmt_obeyed(self, dbc_node: str, command: int) -> None:
         self.models[dbc_node].on_nmt(command)
 
-    def _pmeter_nmt(self, command: int, node_id: int, now: float) -> None:
-        if node_id in (0, self.pmeter.node_id) and self.pmeter.on_nmt(command):
-            self.outbox.reset_counters()
-            self.pmeter.energy_offset_j = self.plant.energy_j
-            self.announce_boot_ups(now)
+    def _dbc_nmt(self, command: int, node_id: int, now: float) -> None:
+        for device in self.dbc_devices:
+            if node_id in (0, device.node_id) and device.on_nmt(command):
+                self.outboxes[device.name].reset_counters()
+                device.energy_offset_j = self.plant.energy_j
+        self.announce_boot_ups(now)
 
     # ---- frames out ----------------------------------------------------------------------------
     def start(self, simulator: bool = True) -> None:
@@ -322,10 +365,12 @@ class Emulator:
         self.announce_boot_ups(now)
 
     def announce_boot_ups(self, now: float) -> None:
-        """Send the power meter's boot-up heartbeat if it (re)booted."""
-        if self.pmeter.boot_pending:
-            self.transmit(self.codec.encode(self._pmeter_heartbeat, {"NmtState": 0}, timestamp=now))
-            self.pmeter.booted()
+        """Send the boot-up heartbeat of each dbc device that (re)booted (one without a heartbeat just boots)."""
+        for device in self.dbc_devices:
+            if device.boot_pending:
+                if device.heartbeat is not None:
+                    self.transmit(self.codec.encode(device.heartbeat, {"NmtState": 0}, timestamp=now))
+                device.booted()
 
     def _send_due(self, now: float) -> None:
         for cyclic in self._cyclic:
@@ -334,24 +379,29 @@ class Emulator:
             period = cyclic.spec.cycle_time_s or 1.0
             while cyclic.next_due <= now + 1e-9:
                 cyclic.next_due += period
-            if cyclic.spec.name == self._pmeter_heartbeat:
-                self.transmit(self.codec.encode(cyclic.spec.name, {"NmtState": self.pmeter.nmt_state}, timestamp=now))
-            elif self.pmeter.operational:
-                self._send_pmeter(cyclic.spec, now)
+            device = cyclic.device
+            if cyclic.spec.name == device.heartbeat:
+                self.transmit(self.codec.encode(cyclic.spec.name, {"NmtState": device.nmt_state}, timestamp=now))
+            elif device.operational:
+                self._send_dbc(device, cyclic.spec, cyclic.bindings, now)
 
-    def emergency(self, model: DeviceModel, code: int, register: int = 0x01) -> None:
-        """A device's EMCY for a fault of its application (code 0 = error reset)."""
+    def emergency(self, model: DeviceModel | None, code: int, register: int = 0x01) -> None:
+        """A device's EMCY for a fault of its application (code 0 = error reset).
+
+        :raises ValueError: the station has no such CANopen device (its quantity comes from a dbc device).
+        """
+        if model is None:
+            raise ValueError("an EMCY fault needs a CANopen device of that kind in the station")
         if code:
             model.device.emcy(code, register)
         else:
             model.device.clear_errors()
 
-    def _send_pmeter(self, spec: MessageSpec, now: float) -> None:
-        pmeter, plant = self.pmeter, self.plant
-        values = pmeter.power_values(plant) if spec.name == "PMETER_POWER" else pmeter.energy_values(plant)
+    def _send_dbc(self, device: DbcDevice, spec: MessageSpec, bindings: tuple[Binding, ...], now: float) -> None:
+        values = device.values(spec, bindings, self.plant)
         if self.injector is not None:
             values = self.injector.values(spec.name, values)
-        self.transmit(self.outbox.frame(spec.name, values, timestamp=now))
+        self.transmit(self.outboxes[device.name].frame(spec.name, values, timestamp=now))
 
     # ---- serving ---------------------------------------------------------------------------------
     def serve(self, stop: Callable[[], bool], poll: bool = False) -> None:
@@ -391,10 +441,20 @@ class Emulator:
 
     def describe(self) -> str:
         lines = [f"plant emulator: preset {self.preset.name}, clock {self.clock}, SYNC period {self.sync_period_s * 1e3:g} ms"]
-        for node, config in self.devices.items():
-            sent = ", ".join(f"{s.name} 0x{s.frame_id:03X}" for s in self.codec.sent_by(node))
-            what = f"{config.profile} {config.eds}" if config.profile != "dbc" else "lab-built, E2E, no SDO"
-            lines.append(f"  node {config.node_id} {node} ({what}): {sent}")
+        dbc_devices = {device.name: device for device in self.dbc_devices}
+        for config in self.configs.values():
+            node = config.dbc_node
+            if node in self.models:
+                what, sent = f"{config.profile} {config.eds}", self.codec.sent_by(node)
+            elif node in dbc_devices:
+                device = dbc_devices[node]
+                what = f"dbc, no SDO{'' if device.obeys_nmt else ', no NMT'}"
+                sent = tuple(spec for spec, _ in self._dbc_messages(device))
+            else:
+                lines.append(f"  node {config.node_id} {node} ({config.profile}, role {config.role}): not served")
+                continue
+            where = f"node {config.node_id}" if config.node_id else "no node ID"
+            lines.append(f"  {where} {node} ({what}): " + ", ".join(f"{s.name} 0x{s.frame_id:03X}" for s in sent))
         lines.append(f"  node {self.simulator.node_id} simulator (service SDO: 0x2F00 command, 0x2F01 preset, "
                      f"0x2F02 clock, 0x2F03 version, 0x2F04 SYNC period)")
         return "\n".join(lines)

@@ -157,18 +157,19 @@ class FaultInjector:
         for fault in self.faults:
             if not fault.active(now):
                 continue
-            if name == "ENCODER_TPDO1":
-                scaling = self.emulator.encoder.scaling
+            encoder, pressure = self.emulator.encoder, self.emulator.pressure
+            if encoder is not None and name == encoder.message:
+                scaling, signal = encoder.scaling, encoder.signal
                 if fault.kind == "encoder_stuck":
                     values = dict(self._stuck.setdefault(name, dict(values)))
                 elif fault.kind == "encoder_bias":
-                    values = dict(values, Position=scaling.position(scaling.angle_deg(int(values["Position"])) + fault.value))
+                    values = dict(values, **{signal: scaling.position(scaling.angle_deg(int(values[signal])) + fault.value)})
                 elif fault.kind == "encoder_noise":
-                    angle = scaling.angle_deg(int(values["Position"])) + self._rng.gauss(0.0, fault.value)
-                    values = dict(values, Position=scaling.position(angle))
-            elif name == "PRESS_TPDO1" and fault.kind == "pressure_out_of_range":
-                pressure = self.emulator.pressure
-                values = dict(values, **{pressure.signals["p1"]: pressure.scaling.raw("p1", fault.value or 650.0)})
+                    angle = scaling.angle_deg(int(values[signal])) + self._rng.gauss(0.0, fault.value)
+                    values = dict(values, **{signal: scaling.position(angle)})
+            elif pressure is not None and name == pressure.message and fault.kind == "pressure_out_of_range":
+                channel = "p1" if "p1" in pressure.signals else next(iter(pressure.signals))
+                values = dict(values, **{pressure.signals[channel]: pressure.scaling.raw(channel, fault.value or 650.0)})
         return values
 
     # ---- drive and plant seam -------------------------------------------------------------------
@@ -220,7 +221,7 @@ class FaultInjector:
 
 
 #: Sensor faults a CANopen device reports by EMCY (its PDO carries no status): kind -> the node.
-_EMCY_FAULTS: Final[dict[str, Callable[[Emulator], EncoderModel | PressureModel]]] = {
+_EMCY_FAULTS: Final[dict[str, Callable[[Emulator], EncoderModel | PressureModel | None]]] = {
     "encoder_error": lambda emulator: emulator.encoder,
     "pressure_out_of_range": lambda emulator: emulator.pressure,
 }

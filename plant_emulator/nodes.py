@@ -5,17 +5,21 @@ communication-loss supervision) is :class:`~plant_emulator.devices.EmulatedDevic
 here only read and write objects, in the device's raw units (read from its own objects: 0x60A9,
 0x6076, 0x6075, 0x6001/0x6002, 0x6132), as the device's application would: the drive reads
 0x6040/0x60FF/0x6071/0x6060 and writes 0x6041/0x606C/0x6077/0x6061/0x603F/0x6078/0x6079; the
-encoder writes 0x6004 (0x6003 presets it); the pressure transmitter writes 0x9130. The lab-built
-power meter has no object dictionary: it keeps the emulator's DBC-frame path (NMT, heartbeat, E2E).
+encoder writes 0x6004 (0x6003 presets it); a pressure transmitter writes 0x9130 for its bound
+channels. A ``dbc`` device (the lab-built power meter, an IVT-S) has no object dictionary: it sends
+the DBC messages its station binds, each bound signal encoded through the inverse of its binding,
+with NMT and a boot-up only if the DBC says it obeys NMT.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
 
 from drivers import cia402
+from drivers.bindings import Binding
 from drivers.channel import (
     NMT_PRE_OPERATIONAL,
     NMT_RESET_COMMUNICATION,
@@ -29,6 +33,7 @@ from drivers.channel import (
 )
 from drivers.cia402 import Command, State
 from drivers.devices import DeviceConfig
+from drivers.protocol import COUNTER, CRC, MessageSpec
 from drivers.scaling import (
     DriveScaling,
     EncoderScaling,
@@ -246,9 +251,11 @@ class EncoderModel(_DeviceModel):
 
     noise_deg: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(1))
+    message: str = "ENCODER_TPDO1"  # its TPDO and the signal mapping 0x6004 (the fault injector's seam)
+    signal: str = "Position"
 
     def reboot(self) -> None:
-        base = DeviceConfig(profile="cia406", dbc_node=self.config.dbc_node, eds=self.config.eds,
+        base = DeviceConfig(profile="cia406", dbc_node=self.config.dbc_node, node_id=self.config.node_id, eds=self.config.eds,
                             counts_per_rev=self.config.counts_per_rev)
         self.scaling: EncoderScaling = encoder_scaling(base, read=_reader(self.device))
         self._offset = 0
@@ -272,24 +279,27 @@ class EncoderModel(_DeviceModel):
 
 @dataclass
 class PressureModel(_DeviceModel):
-    """CiA-404 pressure transmitter: 0x9130 sub n = bar · 10**decimals (0x6132 sub n)."""
+    """CiA-404 pressure transmitter: 0x9130 sub n = bar · 10**decimals (0x6132 sub n), for its bound channels."""
 
-    signals: dict[str, str]  # channel -> PDO signal (the injector's seam)
+    signals: dict[str, str]  # channel (p1, p2) -> PDO signal (the injector's seam)
+    message: str = "PRESS_TPDO1"
     noise_bar: float = 0.0
-    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(3))
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(3))  # shared by all transmitters
 
     def reboot(self) -> None:
-        base = DeviceConfig(profile="cia404", dbc_node=self.config.dbc_node, eds=self.config.eds,
-                            channels=self.config.analog_channels)
+        base = DeviceConfig(profile="cia404", dbc_node=self.config.dbc_node, node_id=self.config.node_id,
+                            eds=self.config.eds, channels=self.config.analog_channels)
         self.scaling: PressureScaling = pressure_scaling(base, read=_reader(self.device))
 
     def values(self, plant: Plant) -> dict[str, float]:
-        p1, p2 = plant.p1_bar, plant.p2_bar
-        if self.noise_bar:
-            p1 += float(self.rng.normal(0.0, self.noise_bar))
-            p2 += float(self.rng.normal(0.0, self.noise_bar))
-        raw = self.scaling.raw
-        return {self.signals["p1"]: raw("p1", max(p1, 0.0)), self.signals["p2"]: raw("p2", max(p2, 0.0))}
+        """Raw values per signal, noise drawn per channel in the station's order."""
+        out: dict[str, float] = {}
+        for channel, signal in self.signals.items():
+            bar = plant.p1_bar if channel == "p1" else plant.p2_bar
+            if self.noise_bar:
+                bar += float(self.rng.normal(0.0, self.noise_bar))
+            out[signal] = self.scaling.raw(channel, max(bar, 0.0))
+        return out
 
     def publish(self, values: dict[str, float]) -> None:
         by_signal = {signal: self.config.analog_channels[channel] for channel, signal in self.signals.items()}
@@ -298,26 +308,55 @@ class PressureModel(_DeviceModel):
 
 
 @dataclass
-class PowerMeterNode(NmtSlave):
-    """The lab-built power meter: DBC frames with E2E (counter + CRC), NMT and heartbeat, no SDO."""
+class DbcDevice(NmtSlave):
+    """A device described only by DBC messages (profile ``dbc``): the lab-built power meter (E2E, NMT, heartbeat),
+    an IVT-S (alive counter only, no NMT: it sends from power-up). It sends the messages its station binds
+    (``sends``: each with the bindings it carries), values from the plant and the power-meter physics
+    (DC-link power with copper losses and idle draw, energy since reset) through each binding's inverse."""
 
+    sends: Sequence[tuple[MessageSpec, tuple[Binding, ...]]] = ()
+    heartbeat: str | None = None  # its heartbeat message, if the DBC gives one
+    obeys_nmt: bool = True
     noise_w: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(2))
     energy_offset_j: float = 0.0  # energy at the last reset
 
-    def power_values(self, plant: Plant) -> dict[str, float]:
-        power = plant.electrical_power_w
-        if self.noise_w:
-            power += float(self.rng.normal(0.0, self.noise_w))
-        voltage = plant.params.dc_bus_v
-        return {
-            "Voltage": voltage,
-            "Current": _clip(power / voltage, 327.67),
-            "Power": _clip(power, 32767.0),
-        }
+    def __post_init__(self) -> None:
+        if not self.obeys_nmt:  # no NMT, no boot-up: operational from power-up
+            self.nmt_state, self.boot_pending = NMT_STATE_OPERATIONAL, False
 
-    def energy_values(self, plant: Plant) -> dict[str, float]:
-        return {"Energy": _clip(plant.energy_j - self.energy_offset_j, 2.1e8)}
+    def on_nmt(self, command: int) -> bool:
+        return self.obeys_nmt and super().on_nmt(command)
+
+    def values(self, spec: MessageSpec, bindings: Sequence[Binding], plant: Plant) -> dict[str, float]:
+        """Every signal of ``spec`` but COUNTER/CRC: the bound ones from the plant, the others at 0 (within range)."""
+        quantities = self.quantities(plant, {b.quantity for b in bindings})
+        values = {sig.name: _clip_to(0.0, sig.minimum, sig.maximum) for sig in spec.signals if sig.name not in (COUNTER, CRC)}
+        for binding in bindings:
+            sig = spec.signal(binding.signal)
+            values[binding.signal] = _clip_to(binding.to_raw(quantities[binding.quantity]), sig.minimum, sig.maximum)
+        return values
+
+    def quantities(self, plant: Plant, wanted: set[str]) -> dict[str, float]:
+        """The bench quantities ``wanted`` as this device measures them (one noise draw per power sample)."""
+        out: dict[str, float] = {}
+        if wanted & {"power_w", "voltage_v", "current_a"}:
+            power = plant.electrical_power_w
+            if self.noise_w:
+                power += float(self.rng.normal(0.0, self.noise_w))
+            voltage = plant.params.dc_bus_v
+            out.update(power_w=power, voltage_v=voltage, current_a=power / voltage)
+        if "energy_j" in wanted:
+            out["energy_j"] = plant.energy_j - self.energy_offset_j
+        if "angle_deg" in wanted:
+            out["angle_deg"] = plant.angle_deg
+        if wanted & {"p1_bar", "p2_bar"}:
+            out.update(p1_bar=max(plant.p1_bar, 0.0), p2_bar=max(plant.p2_bar, 0.0))
+        return out
+
+
+def _clip_to(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
 
 
 def _clip(value: float, limit: float) -> float:

@@ -10,14 +10,15 @@ from pathlib import Path
 import can
 import canopen
 
+from drivers.bindings import station_bindings
 from drivers.channel import NMT_START, Inbox, Outbox
 from drivers.cia402 import Goal, State
 from drivers.commissioning import Commissioned, commission
 from drivers.devices import MasterConfig, Supervision, SyncConfig, default_devices
 from drivers.pdo import pdo_mappings
 from drivers.protocol import Codec
-from drivers.scaling import drive_scaling, encoder_scaling, pressure_scaling
-from drivers.sensors import Encoder, PowerMeter, PressureSensor
+from drivers.scaling import drive_scaling
+from drivers.sensors import Sensors
 from drivers.servo_drive import ServoDrive
 
 ON_SYNC = ("DRIVE_TPDO1", "ENCODER_TPDO1", "PRESS_TPDO1")
@@ -34,9 +35,8 @@ class DriverSide:
         age = 3 * period_s + 1e-9
         drive = DEVICES["drive"]
         self.drive = ServoDrive(self.inbox, self.outbox, age, drive_scaling(drive), codec.node_ids["DRIVE"])
-        self.encoder = Encoder(self.inbox, age, encoder_scaling(DEVICES["encoder"]))
-        self.pressure = PressureSensor(self.inbox, age, pressure_scaling(DEVICES["press"]), DEVICES["press"].analog_channels)
-        self.power = PowerMeter(self.inbox, max(3e-3, age))
+        self.sensors = Sensors(self.inbox, station_bindings(  # the bench's readers, stale after 3 periods (power 3 ms)
+            DEVICES, codec, max_age=lambda quantity, spec: max(3e-3, age) if quantity == "power_w" else age))
         self.ticks = 0
         self._sync = 0
 

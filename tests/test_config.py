@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import re
 from pathlib import Path
 
 import pytest
@@ -115,7 +116,7 @@ def test_table_reference_errors(tmp_path: Path) -> None:
         ("period_s: 0.0\n", "below the minimum"),
         ("devices: {drive: {profile: cia402, dbc_node: DRIVE, node_id: 200, eds: generic_cia402}}\n", "above the maximum 127"),
         ("devices: {drive: {profile: cia402, dbc_node: DRIVE, node_id: 1, eds: generic_cia402}}\n",
-         "exactly one device with dbc_node ENCODER"),
+         "line 1, key devices: angle_deg is bound to no device: add a cia406 encoder"),
         ("master: {node_id: 126}\n", "126 is taken by master"),
         ("sync: {counter_overflow: 1}\n", "counter_overflow must be 0"),
         ("nodes: {drive: 1}\n", "unknown key 'nodes'"),
@@ -179,7 +180,6 @@ def test_a_station_names_its_own_dbc(tmp_path: Path) -> None:
     """Key ``dbc``: a path relative to the station file or a shipped name; the codec still checks what the bench reads."""
     from bench.station import make_codec
     from dbc import DBC_DIR, DBC_PATH
-    from drivers.errors import ProtocolError
 
     shipped, ivt = DBC_PATH.read_text(), (DBC_DIR / "ivt_s_example.dbc").read_text()
     messages = ivt[ivt.index("BO_ 1313"):ivt.index("\nCM_ ")]  # the power meter's four messages, added to the bench's DBC
@@ -197,11 +197,11 @@ def test_a_station_names_its_own_dbc(tmp_path: Path) -> None:
     assert make_codec(load_station(None)).path == DBC_PATH
 
     (rig / "renamed.dbc").write_text(shipped.replace("SG_ Position :", "SG_ Counts :"))
-    station = load_station(str(write(rig, "dbc: renamed.dbc\n", "s.yaml")))
-    with pytest.raises(ProtocolError, match=f"^{rig / 'renamed.dbc'}: message ENCODER_TPDO1 lacks required signal Position$"):
-        make_codec(station)
-    station = load_station(str(write(rig, "dbc: ivt_s_example\n", "s.yaml")))  # shipped, but not a whole bench
-    with pytest.raises(ProtocolError, match=r"ivt_s_example.dbc: required message NMT is missing \(the bench reads NmtCommand"):
-        make_codec(station)
+    message = error_of(load_station, write(rig, "dbc: renamed.dbc\n", "s.yaml"))  # the encoder's binding finds no 0x6004
+    assert message == (f"{rig / 's.yaml'}, line 1, key dbc: devices.encoder (ENCODER): no TPDO signal of ENCODER maps "
+                       f"0x6004.0 in {rig / 'renamed.dbc'}")
+    message = error_of(load_station, write(rig, "dbc: ivt_s_example\n", "s.yaml"))  # shipped, but not a whole bench
+    assert re.search(r"s.yaml, line 1, key dbc: .*ivt_s_example.dbc: required message NMT is missing \(the bench reads "
+                     r"NmtCommand", message)
     message = error_of(load_station, write(rig, "name: rig\ndbc: nowhere.dbc\n", "s.yaml"))
     assert f"s.yaml, line 2, key dbc: no such DBC file {rig / 'nowhere.dbc'}" in message

@@ -48,16 +48,16 @@ def test_cia402_enable_sequence_and_velocity_mode(side: DriverSide, rig: InProce
         seen.append(side.drive.state(side.now))
     assert [s for i, s in enumerate(seen) if i == 0 or s is not seen[i - 1]][:4] == [
         State.SWITCH_ON_DISABLED, State.READY_TO_SWITCH_ON, State.SWITCHED_ON, State.OPERATION_ENABLED]
-    angle0 = side.encoder.read(side.now).angle_deg
+    angle0 = side.sensors.encoder(side.now).angle_deg
     for _ in range(500):
         side.tick(velocity_rpm=1000.0)
     status = side.drive.status(side.now)
     assert status.velocity_rpm == pytest.approx(1000.0, abs=1.0)
     assert status.mode == cia402.MODE_CSV
-    rudder_rate = (side.encoder.read(side.now).angle_deg - angle0) / 0.5
+    rudder_rate = (side.sensors.encoder(side.now).angle_deg - angle0) / 0.5
     expected = math.degrees(rig.emulator.plant.params.ratio * 1000 * 2 * math.pi / 60)
     assert rudder_rate == pytest.approx(expected, rel=0.1)
-    assert side.power.read(side.now).power_w > 100
+    assert side.sensors.power(side.now).power_w > 100
 
 
 def test_torque_mode(rig: InProcessRig, codec: Codec) -> None:

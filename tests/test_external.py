@@ -18,13 +18,13 @@ def test_drivers_against_an_emulator_process(emulator_process: EmulatorProcess, 
         side = DriverSide(codec, bus)
         side.start_nodes()
         side.tick()
-        assert side.encoder.read(side.now).ok
+        assert side.sensors.encoder(side.now).ok
         side.enable()
         for _ in range(300):
             side.tick(velocity_rpm=1200.0)
         assert side.drive.status(side.now).velocity_rpm == pytest.approx(1200.0, abs=2.0)
-        assert side.encoder.read(side.now).angle_deg > 0.5
-        assert side.pressure.read(side.now).p1_bar > side.pressure.read(side.now).p2_bar
+        assert side.sensors.encoder(side.now).angle_deg > 0.5
+        assert side.sensors.pressure(side.now).p1_bar > side.sensors.pressure(side.now).p2_bar
         side.drive.goal = Goal.DISABLED
         side.ticks_until(lambda: side.drive.state(side.now) is State.SWITCH_ON_DISABLED, 20)
         assert side.inbox.stats.rejected == 0

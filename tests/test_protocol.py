@@ -228,12 +228,16 @@ def test_counter_check_sequence() -> None:
 
 def test_a_dbc_without_a_required_message_or_signal_is_refused(tmp_path: Path) -> None:
     text = DBC_PATH.read_text()
-    no_encoder = tmp_path / "no_encoder.dbc"
-    start = text.index("BO_ 386 ENCODER_TPDO1")
-    end = text.index("BO_ 387")
+    no_tpdo2 = tmp_path / "no_tpdo2.dbc"
+    start = text.index("BO_ 641 DRIVE_TPDO2")
+    end = text.index("BO_ 897")
+    no_tpdo2.write_text("\n".join(line for line in (text[:start] + text[end:]).splitlines() if " 641 " not in line))
+    with pytest.raises(ProtocolError, match="required message DRIVE_TPDO2 is missing"):
+        Codec(no_tpdo2)
+    no_encoder = tmp_path / "no_encoder.dbc"  # what the sensors read is the station bindings' business (drivers/bindings.py)
+    start, end = text.index("BO_ 386 ENCODER_TPDO1"), text.index("BO_ 387")
     no_encoder.write_text("\n".join(line for line in (text[:start] + text[end:]).splitlines() if " 386 " not in line))
-    with pytest.raises(ProtocolError, match="required message ENCODER_TPDO1 is missing"):
-        Codec(no_encoder)
+    assert not Codec(no_encoder).has("ENCODER_TPDO1")
     renamed = tmp_path / "renamed.dbc"
     renamed.write_text(text.replace("SG_ TargetTorque :", "SG_ TargetTorq :").replace("513 TargetTorque", "513 TargetTorq"))
     with pytest.raises(ProtocolError, match="DRIVE_RPDO1 lacks required signal TargetTorque"):

@@ -39,7 +39,7 @@ def test_default_devices_scale_as_their_eds_say() -> None:
     assert drive.velocity_units(1500.0) == 1_500_000 and drive.torque_permille(47.6) == 2000
     assert encoder_scaling(DEVICES["encoder"]).counts_per_rev == 2**18
     assert pressure_scaling(DEVICES["press"]).bar("p1", 12345) == pytest.approx(123.45)
-    override = DeviceConfig(profile="cia402", dbc_node="DRIVE", eds="generic_cia402", velocity_rpm_per_unit=0.1, rated_torque_nm=10.0)
+    override = DeviceConfig(profile="cia402", dbc_node="DRIVE", node_id=1, eds="generic_cia402", velocity_rpm_per_unit=0.1, rated_torque_nm=10.0)
     assert (drive_scaling(override).velocity_rpm_per_unit, drive_scaling(override).rated_torque_nm) == (0.1, 10.0)
     assert drive_scaling(DEVICES["drive"], read=lambda i, s: {0x60A9: 0x00B44700, 0x6076: 5000, 0x6075: 2000}[i]).rated_torque_nm == 5.0
     with pytest.raises(ValueError, match=re.escape("no object 0x6075.0")):

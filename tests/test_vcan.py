@@ -133,7 +133,7 @@ def test_drivers_against_an_emulator_process_over_socketcan(emulator: EmulatorPr
         for _ in range(300):
             side.tick(velocity_rpm=1200.0)
         assert side.drive.status(side.now).velocity_rpm == pytest.approx(1200.0, abs=2.0)
-        assert side.encoder.read(side.now).angle_deg > 0.5
+        assert side.sensors.encoder(side.now).angle_deg > 0.5
         side.drive.goal = Goal.DISABLED
         side.ticks_until(lambda: side.drive.state(side.now) is State.SWITCH_ON_DISABLED, 20)
         assert side.inbox.stats.rejected == 0 and side.inbox.stats.lost_frames == 0
