@@ -695,7 +695,7 @@ def check_table(records: Mapping[str, Commissioned]) -> str:
         problems = "; ".join(rec.problems) or ("not configured (dbc profile)" if rec.profile == "dbc" else "ok")
         if rec.emcy:
             problems += "; EMCY seen: " + ", ".join(rec.emcy)
-        rows.append([rec.device, str(rec.node_id), rec.profile, expected, read, sup, mapping, scaling, problems])
+        rows.append([rec.device, str(rec.node_id) if rec.node_id else "-", rec.profile, expected, read, sup, mapping, scaling, problems])
     return "\n".join("| " + " | ".join(cell.replace("|", "/") for cell in row) + " |" for row in rows)
 
 

@@ -6,7 +6,11 @@
 #   sudo ip link set can0 up type can bitrate 1000000 restart-ms 100
 #
 # Paths in this file (eds:, dbc:) are relative to this file; a bare name is a shipped file
-# (drivers/eds/NAME.eds).
+# (drivers/eds/NAME.eds, dbc/NAME.dbc).
+#
+# Each bench quantity (angle_deg, p1_bar, p2_bar, power_w; optional voltage_v, current_a, energy_j) is bound to
+# exactly one device signal: the encoder binds angle_deg, a cia404 device its `channels`, a dbc device its
+# `signals`. Adding a sensor is a DBC file for its messages and an entry below (README: "Bench quantities").
 name: rig-can0
 description: Real steering gear on SocketCAN can0 at 1 Mbit/s, real time at 1 kHz
 bus:
@@ -24,6 +28,8 @@ period_s: 0.001
 clock: realtime
 emulator: none              # a real rig: no emulator, no presets
 trace: asc
+# dbc: [rudder_bench.dbc, second_transmitter.dbc]   # a list is merged into one database: the bench's own
+#                           # messages plus your devices' (a message name or frame ID in two files is refused)
 devices:
   drive:
     profile: cia402
@@ -61,6 +67,21 @@ devices:
     profile: dbc            # the lab-built DC-link power meter: DBC messages only, no SDO; its counter + CRC
     dbc_node: PMETER        # (E2E) come from the DBC (a DataID attribute on the message)
     node_id: 3
+    # signals:              # its bindings (these are the defaults of dbc_node PMETER)
+    #   power_w: PMETER_POWER.Power
+    #   voltage_v: PMETER_POWER.Voltage
+    #   current_a: PMETER_POWER.Current
+    #   energy_j: PMETER_ENERGY.Energy
+  # An IVT-S style shunt meter instead (no CANopen: big-endian, own alive counter, no NMT, no heartbeat; its
+  # messages in dbc/ivt_s_example.dbc, so dbc: [rudder_bench.dbc, ivt_s_example.dbc]); remove pmeter above:
+  # ivt:
+  #   profile: dbc
+  #   dbc_node: IVT         # no node_id: it has none; supervised by staleness and its counter only
+  #   signals:
+  #     power_w: IVT_POWER.Power
+  #     voltage_v: {signal: IVT_VOLTAGE.Voltage, factor: 0.001}   # mV -> V
+  #     current_a: {signal: IVT_CURRENT.Current, factor: 0.001}   # mA -> A
+  #     energy_j: {signal: IVT_ENERGY.Energy, factor: 3600.0}     # Wh -> J
   press:
     profile: cia404
     dbc_node: PRESS
@@ -70,6 +91,17 @@ devices:
       device_type: 0x00020194
     channels: {p1: 1, p2: 2}   # bench quantity -> analog input (0x9130 sub-index)
     # decimals: 2              # only if 0x6132 cannot be read
+  # Two single-channel transmitters instead: give press `channels: {p1: 1}` and add the second one, its
+  # messages (PRESS_B_TPDO1 0x186 mapping 0x9130.1, EMCY 0x86, heartbeat 0x706) in dbc/second_transmitter.dbc,
+  # so dbc: [rudder_bench.dbc, second_transmitter.dbc] (node 5 is kept for a load simulator):
+  # press_b:
+  #   profile: cia404
+  #   dbc_node: PRESS_B
+  #   node_id: 6
+  #   eds: generic_cia404      # its vendor's EDS
+  #   expect:
+  #     device_type: 0x00020194
+  #   channels: {p2: 1}        # p2_bar = its analog input 1
 safety:
   angle_command_limit_deg: 35.0   # tighten to 5 for the first enable
   angle_trip_deg: 36.0            # and to 7
