@@ -6,7 +6,7 @@
 #   sudo ip link set can0 up type can bitrate 1000000 restart-ms 100
 #
 # Paths in this file (eds:, dbc:) are relative to this file; a bare name is a shipped file
-# (drivers/eds/NAME.eds, dbc/NAME.dbc).
+# (in drivers/eds/ or dbc/).
 #
 # Each bench quantity (angle_deg, p1_bar, p2_bar, power_w; optional voltage_v, current_a, energy_j) is bound to
 # exactly one device signal: the encoder binds angle_deg, a cia404 device its `channels`, a dbc device its
