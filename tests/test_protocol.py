@@ -100,7 +100,9 @@ CODEC = Codec()
 def _value_strategy(sig):  # type: ignore[no-untyped-def]
     low = math.ceil(round((sig.minimum - sig.offset) / sig.scale, 6))
     high = math.floor(round((sig.maximum - sig.offset) / sig.scale, 6))
-    return st.integers(low, high).map(lambda raw: raw if sig.integer else raw * sig.scale + sig.offset)
+    # raw * scale can round past the DBC's end (2147483647 * 0.1 = 214748364.70000002 > 214748364.7): kept inside it
+    return st.integers(low, high).map(
+        lambda raw: raw if sig.integer else min(max(raw * sig.scale + sig.offset, sig.minimum), sig.maximum))
 
 
 @st.composite
