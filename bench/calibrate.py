@@ -39,7 +39,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import yaml
@@ -105,31 +105,66 @@ class FitKey:
         return x * math.log(self.high / self.low) if self.log else self.high - self.low
 
 
+CONTROLLER_PREFIX = "controller."  # controller.<campaign controller name>.<parameter>, e.g. controller.pid.kp
+
+
 def key_value(preset: Preset, key: str) -> float:
     section, _, name = key.rpartition(".")
     return float(getattr(preset.plant if section == "plant" else preset, name))
 
 
 def with_values(preset: Preset, values: dict[str, float]) -> Preset:
-    """``preset`` with the keys changed (PlantParams checks its own cross-rules, e.g. ts ≥ tc)."""
+    """``preset`` with the keys changed (PlantParams checks its own cross-rules, e.g. ts ≥ tc); controller keys are not its."""
     plant = {k.split(".", 1)[1]: v for k, v in values.items() if k.startswith("plant.")}
     top = {k: v for k, v in values.items() if "." not in k}
     return replace(replace(preset, plant=replace(preset.plant, **plant)), **top)  # type: ignore[arg-type]
 
 
-def parse_keys(fit: Sequence[str], bounds: Sequence[str], base: Preset) -> list[FitKey]:
+def controller_keys(specs: Sequence[ControllerSpec]) -> dict[str, tuple[float | None, float | None, str, float | None]]:
+    """Fittable controller parameters ``controller.<name>.<param>`` → (minimum, maximum, doc, the campaign's value)."""
+    from bench.controllers import REGISTRY
+
+    keys: dict[str, tuple[float | None, float | None, str, float | None]] = {}
+    for spec in specs:
+        for field in fields(REGISTRY[spec.type].schema):
+            if field.type not in ("float", float, "float | None"):
+                continue
+            value = spec.params.get(field.name, field.default)
+            keys[f"{CONTROLLER_PREFIX}{spec.name}.{field.name}"] = (
+                field.metadata.get("min"), field.metadata.get("max"), field.metadata.get("doc", ""),
+                float(value) if isinstance(value, (int, float)) else None)
+    return keys
+
+
+def with_controller_values(campaign: CampaignConfig, values: dict[str, float]) -> CampaignConfig:
+    """``campaign`` with the ``controller.<name>.<param>`` values in its controllers' params."""
+    specs = []
+    for spec in campaign.controllers:
+        mine = {k.rsplit(".", 1)[1]: v for k, v in values.items() if k.startswith(f"{CONTROLLER_PREFIX}{spec.name}.")}
+        specs.append(replace(spec, params={**spec.params, **mine}) if mine else spec)
+    return replace(campaign, controllers=tuple(specs))
+
+
+def parse_keys(fit: Sequence[str], bounds: Sequence[str], base: Preset, controllers: Sequence[ControllerSpec] = ()) -> list[FitKey]:
     """The ``--fit`` keys with their ``--bounds`` (default base/3 … base·3), checked against the schema.
+
+    ``controllers``: the campaign's controllers whose parameters may be fitted too (``controller.pid.kp``).
 
     :raises BenchError: unknown key, bounds outside the key's range or not around the base value, a bad bound text.
     """
-    known = preset_keys()
+    from bench.controllers import check_spec
+
+    known: dict[str, tuple[float | None, float | None, str, float | None]] = {
+        name: (low, high, doc, None) for name, (low, high, doc) in preset_keys().items()}
+    known.update(controller_keys(controllers))
     names = [k.strip() for item in fit for k in item.split(",") if k.strip()]
     if not names:
         raise BenchError("--fit: name at least one preset key (e.g. plant.tc,load_torque)")
     for name in names:
         if name not in known:
+            also = f", or controller.<name>.<param> of the campaign's controllers ({', '.join(s.name for s in controllers)})" if controllers else ""
             raise BenchError(f"--fit {name}: unknown preset key (known: plant.<name> as plant-emulator --list-params "
-                             f"lists them, or {', '.join(k for k in known if '.' not in k)})")
+                             f"lists them, or {', '.join(k for k in known if '.' not in k)}{also})")
     if len(set(names)) != len(names):
         raise BenchError(f"--fit: a key is named twice ({', '.join(names)})")
     given: dict[str, tuple[float, float]] = {}
@@ -145,10 +180,14 @@ def parse_keys(fit: Sequence[str], bounds: Sequence[str], base: Preset) -> list[
         if not low < high:
             raise BenchError(f"--bounds {text}: LO must be below HI")
         given[key] = (low, high)
+    specs = {s.name: s for s in controllers}
     keys = []
     for name in names:
-        minimum, maximum, _ = known[name]
-        x0 = key_value(base, name)
+        minimum, maximum, _, value = known[name]
+        is_controller = name.startswith(CONTROLLER_PREFIX)
+        if is_controller and value is None:
+            raise BenchError(f"--fit {name}: the campaign gives it no value; set it in the campaign's params first")
+        x0 = float(value) if is_controller and value is not None else key_value(base, name)
         if name in given:
             low, high = given[name]
         elif x0 > 0:
@@ -162,9 +201,14 @@ def parse_keys(fit: Sequence[str], bounds: Sequence[str], base: Preset) -> list[
             raise BenchError(f"--bounds {name}={low:g}:{high:g}: the base preset's value {x0:g} lies outside")
         for corner in (low, high):
             try:
-                with_values(base, {name: corner})
+                if is_controller:
+                    spec = specs[name.split(".")[1]]
+                    check_spec(replace(spec, params={**spec.params, name.rsplit(".", 1)[1]: corner}))
+                else:
+                    with_values(base, {name: corner})
             except ValueError as error:
-                raise BenchError(f"--bounds {name}={low:g}:{high:g}: {name}={corner:g} is no valid preset ({error})") from None
+                raise BenchError(f"--bounds {name}={low:g}:{high:g}: {name}={corner:g} is no valid "
+                                 f"{'controller' if is_controller else 'preset'} ({error})") from None
         keys.append(FitKey(name, low, high, x0))
     return keys
 
@@ -244,22 +288,31 @@ def _test_phase(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 # ---- the twin ---------------------------------------------------------------------------------------
 def simulate(recording: Recording, preset: Preset) -> dict[str, np.ndarray]:
     """Re-run ``recording``'s test on the in-process emulator with ``preset``; its test-phase signals."""
+    campaign = recording.campaign
+    _, signals = twin_run(campaign, recording.station, replace(preset, name=recording.preset_name),
+                          campaign.tests[0], campaign.controllers[0], recording.folder)
+    return signals
+
+
+def twin_run(campaign: CampaignConfig, station: StationConfig, preset: Preset, test: CampaignTest, spec: ControllerSpec,
+             what: str) -> tuple[dict[str, float | None], dict[str, np.ndarray]]:
+    """One lock-step run on the in-process emulator in a scratch folder: (its metrics, its test-phase signals).
+
+    :raises BenchError: the run failed (``what`` names it).
+    """
     from bench.runner import run_one
     from bench.station import connect, make_codec
 
-    campaign, station = recording.campaign, recording.station
-    twin = replace(preset, name=recording.preset_name)
     with tempfile.TemporaryDirectory(prefix="calibrate-") as tmp:
         out = Path(tmp)
-        connection = connect(station, make_codec(station), twin)
+        connection = connect(station, make_codec(station), preset)
         try:
-            record = run_one(campaign, station, connection, twin, campaign.tests[0], campaign.controllers[0], 1,
-                             out / "run", out, StopRequest())
+            record = run_one(campaign, station, connection, preset, test, spec, 1, out / "run", out, StopRequest())
         finally:
             connection.close()
         if record.outcome == Outcome.ERROR.value:
-            raise BenchError(f"{recording.folder}: the twin run failed: {record.error}")
-        return _test_phase(read_signals(out / "run" / "signals.csv"))
+            raise BenchError(f"{what}: the twin run failed: {record.error}")
+        return record.metrics, _test_phase(read_signals(out / "run" / "signals.csv"))
 
 
 def spreads(recordings: Sequence[Recording]) -> dict[str, float]:
@@ -310,6 +363,36 @@ class Objective:
     def __call__(self, u: np.ndarray) -> np.ndarray:
         return self.residuals(self.traces(u))
 
+    @property
+    def runs_per_set(self) -> int:
+        return len(self.recordings)
+
+    @property
+    def serial_residuals(self) -> bool:
+        """Residuals are 1 kHz samples, correlated in time (the covariance is inflated for it)."""
+        return True
+
+    def with_keys(self, keys: tuple[FitKey, ...]) -> Objective:
+        return replace(self, keys=keys)
+
+    def errors(self, traces: Sequence[dict[str, np.ndarray]]) -> dict[str, Any]:
+        return errors(self, traces)
+
+
+class FitObjective(Protocol):
+    """What :func:`fit` needs: residuals of a point u (bounds-normalised keys), the runs behind them and their errors."""
+
+    @property
+    def keys(self) -> tuple[FitKey, ...]: ...
+    @property
+    def serial_residuals(self) -> bool: ...
+    def with_keys(self, keys: tuple[FitKey, ...]) -> FitObjective: ...
+    def __call__(self, u: np.ndarray) -> np.ndarray: ...
+    def traces(self, u: Sequence[float] | np.ndarray) -> list[Any]: ...
+    def errors(self, traces: Sequence[Any]) -> dict[str, Any]: ...
+    @property
+    def runs_per_set(self) -> int: ...
+
 
 def errors(objective: Objective, traces: Sequence[dict[str, np.ndarray]]) -> dict[str, Any]:
     """Normalised RMS error (RMS of twin − recorded over the signal's spread) per signal, overall and per run."""
@@ -337,7 +420,7 @@ def _pool_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
 
 
-def fit(objective: Objective, jobs: int = 1, max_nfev: int = DEFAULT_MAX_NFEV,
+def fit(objective: FitObjective, jobs: int = 1, max_nfev: int = DEFAULT_MAX_NFEV,
         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run least_squares from the base values; return the result, uncertainty and identifiability."""
     from scipy.optimize import least_squares  # type: ignore[import-untyped]
@@ -365,7 +448,7 @@ def fit(objective: Objective, jobs: int = 1, max_nfev: int = DEFAULT_MAX_NFEV,
         if len(dead) == len(keys):
             raise BenchError(f"--fit: no recorded sample responds to {', '.join(k.name for k in keys)}; the recorded tests do not excite them")
         alive = [j for j in range(len(keys)) if j not in dead]
-        live = replace(objective, keys=tuple(keys[j] for j in alive))
+        live = objective.with_keys(tuple(keys[j] for j in alive))
         result = least_squares(live, u0[alive], bounds=(0.0, 1.0), method="trf", x_scale=1.0, diff_step=DIFF_STEP,
                                max_nfev=max_nfev, xtol=1e-4, ftol=1e-6, gtol=1e-8, workers=mapper,
                                callback=lambda intermediate_result: tell(intermediate_result.x))
@@ -376,7 +459,7 @@ def fit(objective: Objective, jobs: int = 1, max_nfev: int = DEFAULT_MAX_NFEV,
     u = u0.copy()
     u[alive] = result.x
     x = np.array([k.from_u(v) for k, v in zip(keys, u, strict=True)])
-    fitted = uncertainty(result.jac, result.fun, x[alive], live.keys)
+    fitted = uncertainty(result.jac, result.fun, x[alive], live.keys, objective.serial_residuals)
     n = len(keys)
     sd, correlation = np.full(n, np.nan), np.full((n, n), np.nan)
     sd[alive] = fitted["sd"]
@@ -385,11 +468,11 @@ def fit(objective: Objective, jobs: int = 1, max_nfev: int = DEFAULT_MAX_NFEV,
     analysis = {**fitted, "sd": sd, "correlation": correlation, "not_identifiable": {**reasons, **fitted["not_identifiable"]}}
     return {
         "x": x, "u": u, "analysis": analysis,
-        "before": errors(objective, before_after[0]), "after": errors(objective, before_after[1]),
+        "before": objective.errors(before_after[0]), "after": objective.errors(before_after[1]),
         "traces_before": before_after[0], "traces_after": before_after[1],
         "optimiser": {
             "method": "scipy.optimize.least_squares, trf, bounds, x_scale=1 on bounds-normalised keys",
-            "diff_step": DIFF_STEP, "max_nfev": max_nfev, "budget_runs": (max_nfev * (len(alive) + 1) + n + 3) * len(objective.recordings),
+            "diff_step": DIFF_STEP, "max_nfev": max_nfev, "budget_runs": (max_nfev * (len(alive) + 1) + n + 3) * objective.runs_per_set,
             "nfev": int(result.nfev), "njev": int(result.njev or 0),
             "evaluations": int(1 + n + result.nfev + (result.njev or 0) * len(alive) + 2),
             "status": int(result.status), "message": str(result.message), "cost": float(result.cost),
@@ -405,8 +488,12 @@ def _probe(u: np.ndarray, index: int) -> np.ndarray:
     return moved
 
 
-def uncertainty(jac: np.ndarray, residuals: np.ndarray, x: np.ndarray, keys: Sequence[FitKey]) -> dict[str, Any]:
-    """Standard deviations, correlations and identifiability from the Jacobian (in u) at the optimum."""
+def uncertainty(jac: np.ndarray, residuals: np.ndarray, x: np.ndarray, keys: Sequence[FitKey],
+                serial: bool = True) -> dict[str, Any]:
+    """Standard deviations, correlations and identifiability from the Jacobian (in u) at the optimum.
+
+    ``serial``: the residuals are a time series (inflate for their lag-1 autocorrelation); metric targets are not.
+    """
     m, n = jac.shape
     dx_du = np.array([k.dx_du(v) for k, v in zip(keys, x, strict=True)])
     norms = np.linalg.norm(jac, axis=0)
@@ -417,7 +504,7 @@ def uncertainty(jac: np.ndarray, residuals: np.ndarray, x: np.ndarray, keys: Seq
             reasons[keys[j].name] = "no recorded sample responds to it (the tests do not excite it)"
     s2 = float(np.sum(residuals**2) / max(m - n, 1))
     r = residuals
-    rho = float(np.sum(r[1:] * r[:-1]) / np.sum(r * r)) if np.sum(r * r) > 0 else 0.0
+    rho = float(np.sum(r[1:] * r[:-1]) / np.sum(r * r)) if serial and np.sum(r * r) > 0 else 0.0
     inflation = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
     covariance = np.full((n, n), np.nan)
     singular: list[float] = []
@@ -515,28 +602,34 @@ def _report(objective: Objective, result: dict[str, Any], base_name: str, out: P
 
 
 def _write_preset(out: Path, base_name: str, report: dict[str, Any]) -> None:
-    """The fitted preset: ``base:`` plus the identifiable keys; the others stay at the base's value (said in a comment)."""
+    """The fitted preset: ``base:`` plus the identifiable keys; the others stay at the base's value (said in a comment).
+
+    Controller keys are no preset's: a comment names their fitted values (the report's ``controllers`` block).
+    """
     base_ref = base_name
     if base_name not in shipped_presets():
         base_ref = os.path.relpath(Path(base_name).resolve(), out.parent.resolve())
     plant: dict[str, float] = {}
     top: dict[str, float] = {}
     for name, entry in report["parameters"].items():
-        if entry["identifiable"]:
+        if entry["identifiable"] and not name.startswith(CONTROLLER_PREFIX):
             value = float(f"{entry['value']:.6g}")
             if name.startswith("plant."):
                 plant[name.split(".", 1)[1]] = value
             else:
                 top[name] = value
     left = [f"{n} ({e['note'].split(': ', 1)[1]})" for n, e in report["parameters"].items() if not e["identifiable"]]
-    data: dict[str, Any] = {"base": base_ref,
-                            "description": f"fitted by bench calibrate to {len(report['runs'])} recorded run(s); report {out.with_suffix('.md').name}"}
+    source = (f"{len(report['targets'])} metric target(s) of campaign {report['campaign']}" if "targets" in report
+              else f"{len(report['runs'])} recorded run(s)")
+    data: dict[str, Any] = {"base": base_ref, "description": f"fitted by bench calibrate to {source}; report {out.with_suffix('.md').name}"}
     if plant:
         data["plant"] = plant
     data.update(top)
     header = "# Written by bench calibrate (see the report beside this file).\n"
+    if report.get("controllers"):
+        header += "# Fitted with it, the campaign's controller params: " + json.dumps(report["controllers"]) + "\n"
     if left:
-        header += "# Not identifiable from these recordings, left at the base preset's value:\n" + "".join(f"#   {item}\n" for item in left)
+        header += "# Not identifiable, left at the base preset's value:\n" + "".join(f"#   {item}\n" for item in left)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(header + yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=200), encoding="utf-8")
 

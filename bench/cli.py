@@ -135,11 +135,16 @@ def _parser() -> argparse.ArgumentParser:
     ident.add_argument("--runs", type=Path, default=None, help="where the identification runs go")
     ident.set_defaults(func=cmd_identify)
 
-    calib = sub.add_parser("calibrate", help="fit preset keys so the emulator replays recorded runs; write a preset and its report")
-    calib.add_argument("runs", type=Path, nargs="+", help="run folders or campaign folders (signals.csv + meta.json)")
+    calib = sub.add_parser("calibrate", help="fit preset keys so the emulator replays recorded runs (or meets metric targets); "
+                                             "write a preset and its report")
+    calib.add_argument("runs", type=Path, nargs="*", help="run folders or campaign folders (signals.csv + meta.json)")
+    calib.add_argument("--targets", type=Path, default=None, metavar="FILE.yaml",
+                       help="metric targets (test / controller / metric / value) instead of recordings; needs --campaign")
+    calib.add_argument("--campaign", default=None, help="with --targets: the campaign whose tests and controllers the targets name")
     calib.add_argument("--preset", required=True, help="the preset to start from (name or YAML); the result is based on it")
     calib.add_argument("--fit", action="append", required=True, metavar="KEY[,KEY...]",
-                       help="preset keys to fit: plant.<name> (plant-emulator --list-params) or load_torque, friction_scale, ...")
+                       help="preset keys to fit: plant.<name> (plant-emulator --list-params) or load_torque, friction_scale, ...; "
+                            "with --targets also controller.<name>.<param> (controller.pid.kp)")
     calib.add_argument("--bounds", action="append", default=[], metavar="KEY=LO:HI", help="bounds of a key (default base/3 … base·3)")
     calib.add_argument("--jobs", type=int, default=1, help="worker processes for the Jacobian's runs")
     calib.add_argument("--max-evals", type=int, default=None, help="least_squares max_nfev (each Jacobian adds one run set per key)")
@@ -668,11 +673,36 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     if args.jobs < 1:
         raise BenchError(f"--jobs {args.jobs}: give 1 or more")
+    if args.targets is not None:
+        return _calibrate_to_targets(args)
+    if args.campaign is not None:
+        raise BenchError("--campaign: only with --targets (recorded runs name their own campaign)")
+    if not args.runs:
+        raise BenchError("calibrate: give recorded run or campaign folders, or --targets FILE.yaml --campaign NAME")
     report = calibrate(args.runs, command_line_preset(args.preset), args.fit, args.bounds, args.out, jobs=args.jobs,
                        max_nfev=args.max_evals or DEFAULT_MAX_NFEV, progress=print)
     for name, entry in report["parameters"].items():
         text = f"{entry['value']:.6g} ± {entry['sd']:.3g}" if entry["identifiable"] and entry["sd"] is not None else entry["note"]
         print(f"  {name:20s} {text}")
+    print(f"preset {args.out}; report {args.out.with_suffix('.md')}")
+    return EXIT_OK
+
+
+def _calibrate_to_targets(args: argparse.Namespace) -> int:
+    from bench.calibrate import DEFAULT_MAX_NFEV
+    from bench.targets import calibrate_to_targets
+
+    if args.runs:
+        raise BenchError("calibrate: give recorded runs or --targets, not both")
+    if args.campaign is None:
+        raise BenchError(f"--targets {args.targets}: name the campaign its tests and controllers come from (--campaign NAME)")
+    report = calibrate_to_targets(args.targets, args.campaign, command_line_preset(args.preset), args.fit, args.bounds, args.out,
+                                  jobs=args.jobs, max_nfev=args.max_evals or DEFAULT_MAX_NFEV, progress=print)
+    for t in report["targets"]:
+        achieved = "not defined" if t["achieved"] is None else f"{t['achieved']:.4g}"
+        print(f"  {t['test']:10s} {t['controller']:8s} {t['metric']:18s} target {t['value']:<9.4g} fitted {achieved}")
+    for name, entry in report["parameters"].items():
+        print(f"  {name:24s} {entry['value']:.6g}" if entry["identifiable"] else f"  {name:24s} {entry['note']}")
     print(f"preset {args.out}; report {args.out.with_suffix('.md')}")
     return EXIT_OK
 

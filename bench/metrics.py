@@ -20,6 +20,7 @@ STICK_SPEED_DEG_S: Final = 0.1  # |rudder speed| below this counts as stuck (≈
 STICK_ERROR_DEG: Final = 0.05  # ... while |error| is above this
 SPEED_WINDOW_S: Final = 0.02  # rudder speed from the angle over this window (quantisation 0.001°)
 MIN_STICK_S: Final = 0.005  # a stuck episode shorter than this is not a stick event
+STICK_SLIP_GAP_S: Final = 0.1  # stick events closer than this belong to one stick-slip episode
 SETTLING_BAND: Final = 0.02  # settling band, share of the step
 RISE_LOW, RISE_HIGH = 0.1, 0.9
 ARRIVAL_BAND_DEG: Final = 0.5  # a manoeuvre has arrived when the rudder is this close to the ordered angle
@@ -32,6 +33,7 @@ METRIC_NAMES: Final = (
     "dead_zone_s",
     "stick_slip_s",
     "stick_events",
+    "stick_slip_span_s",
     "flat_top_s",
     "rise_time_s",
     "overshoot_pct",
@@ -105,6 +107,7 @@ def compute(signals: Mapping[str, np.ndarray], kind: str, relief_bar: float | No
         out["dead_zone_s"] = dead_zone(t, angle, start)
         stuck_s, events = stick_slip(t, error, speed, start)
         out["stick_slip_s"], out["stick_events"] = stuck_s, float(events)
+        out["stick_slip_span_s"] = stick_slip_span(t, angle, error, speed, start)
     window = slice(start if start is not None else 0, None)
     err = error[window]
     out["iae_deg_s"] = float(np.sum(np.abs(err)) * dt)
@@ -222,6 +225,33 @@ def stick_slip(t: np.ndarray, error: np.ndarray, speed: np.ndarray, start: int) 
         else:
             run = 0
     return total, events
+
+
+def stick_slip_span(t: np.ndarray, angle: np.ndarray, error: np.ndarray, speed: np.ndarray, start: int) -> float:
+    """Total duration of the stick-slip episodes after the rudder first moved (the paper's "stick-slip from 0.26 s
+    to 0.37 s"): an episode is two or more stick events (stuck ≥ MIN_STICK_S, as ``stick_slip``) less than
+    STICK_SLIP_GAP_S apart, timed from the first one's start to the last one's end. The start dead zone is no episode."""
+    origin = angle[max(start - 1, 0)]
+    moved = np.nonzero(np.abs(angle[start:] - origin) > MOVE_THRESHOLD_DEG)[0]
+    if not len(moved):
+        return 0.0
+    first = start + int(moved[0])
+    dt = float(np.median(np.diff(t)))
+    stuck = np.concatenate([[False], (np.abs(speed[first:]) < STICK_SPEED_DEG_S) & (np.abs(error[first:]) > STICK_ERROR_DEG), [False]])
+    edges = np.diff(stuck.astype(np.int8))
+    begins, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]  # [begin, end) in ticks from ``first``
+    keep = (ends - begins) >= max(1, round(MIN_STICK_S / dt))
+    begins, ends = begins[keep], ends[keep]
+    total, gap = 0.0, round(STICK_SLIP_GAP_S / dt)
+    i = 0
+    while i < len(begins):
+        j = i
+        while j + 1 < len(begins) and begins[j + 1] - ends[j] < gap:
+            j += 1
+        if j > i:
+            total += float(ends[j] - begins[i]) * dt
+        i = j + 1
+    return total
 
 
 def step_response(t: np.ndarray, ref: np.ndarray, angle: np.ndarray, start: int) -> dict[str, float | None]:

@@ -69,8 +69,9 @@ def jonswap(omega: np.ndarray, hs: float, tp: float, gamma: float) -> np.ndarray
     wp = 2 * math.pi / tp
     sigma = np.where(omega <= wp, 0.07, 0.09)
     shape = np.exp(-((omega - wp) ** 2) / (2 * sigma**2 * wp**2))
-    return ((1 - 0.287 * math.log(gamma)) * 5 / 16 * hs**2 * wp**4 * omega**-5.0
-            * np.exp(-1.25 * (wp / omega) ** 4) * gamma**shape)
+    density: np.ndarray = ((1 - 0.287 * math.log(gamma)) * 5 / 16 * hs**2 * wp**4 * omega**-5.0
+                           * np.exp(-1.25 * (wp / omega) ** 4) * gamma**shape)
+    return density
 
 
 class WaveYaw:

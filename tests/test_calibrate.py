@@ -91,3 +91,86 @@ def test_a_run_folder_without_meta_json_is_a_one_line_error(tmp_path: Path, caps
                  "--out", str(tmp_path / "x.yaml")])
     err = capsys.readouterr().err
     assert code == 2 and f"{run}: no meta.json" in err and err.count("\n") == 1, err
+
+
+# ---- metric targets (issue 13 §3) ----------------------------------------------------------------
+TARGET_TRUTH = {"plant.tc": 1300.0, "controller.pid.kp": 5.0}
+#: Measured: both within 0.5 % (the metrics come from CAN-quantised signals).
+TARGET_TOLERANCE = 0.02  # relative
+
+
+@pytest.fixture(scope="module")
+def step_campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One short +3° PID step, a campaign the targets name."""
+    folder = tmp_path_factory.mktemp("targets")
+    (folder / "campaign.yaml").write_text(
+        "name: one-step\npresets: [realistic]\n"
+        "tests:\n  - {name: step, reference: {type: step, amplitude_deg: 3.0, at_s: 0.05}, duration_s: 0.4}\n"
+        "controllers:\n  - {name: pid, type: pid, params: {kp: 8.0, ki: 4.0}}\n", encoding="utf-8")
+    return folder / "campaign.yaml"
+
+
+@pytest.mark.slow
+def test_metric_targets_recover_a_plant_key_and_a_pid_gain(step_campaign: Path, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """Targets made by running the truth (Coulomb friction 1300 N·m, PID kp 5) are met from realistic's 1000 N·m and the
+    campaign's kp 8: the step's energy is mostly friction work, its IAE mostly the position loop's gain."""
+    from bench.calibrate import twin_run, with_controller_values, with_values
+
+    campaign = load_campaign(str(step_campaign))
+    truth = with_values(load_preset("realistic"), {"plant.tc": TARGET_TRUTH["plant.tc"]})
+    truth_campaign = with_controller_values(campaign, {"controller.pid.kp": TARGET_TRUTH["controller.pid.kp"]})
+    station = dataclasses.replace(load_station("emulated"), trace="none")
+    measured, _ = twin_run(truth_campaign, station, truth, campaign.tests[0], truth_campaign.controllers[0], "truth")
+    targets = tmp_path / "targets.yaml"
+    targets.write_text(yaml.safe_dump({"targets": [
+        {"test": "step", "controller": "pid", "metric": "energy_j", "value": measured["energy_j"], "tolerance": 0.5},
+        {"test": "step", "controller": "pid", "metric": "iae_deg_s", "value": measured["iae_deg_s"], "tolerance": 0.005},
+    ]}), encoding="utf-8")
+    out = tmp_path / "twin.yaml"
+    code = main(["calibrate", "--targets", str(targets), "--campaign", str(step_campaign), "--preset", "realistic",
+                 "--fit", "plant.tc,controller.pid.kp", "--bounds", "plant.tc=400:1500", "--max-evals", "12",
+                 "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    report = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
+    for key, true in TARGET_TRUTH.items():
+        assert report["parameters"][key]["value"] == pytest.approx(true, rel=TARGET_TOLERANCE), key
+    assert all(t["met"] for t in report["targets"]), report["targets"]
+    assert report["controllers"] == {"pid": {"kp": pytest.approx(5.0, rel=TARGET_TOLERANCE)}}
+    written = yaml.safe_load(out.read_text(encoding="utf-8"))  # the preset carries the plant key, not the gain
+    assert written["plant"] == {"tc": pytest.approx(1300.0, rel=TARGET_TOLERANCE)} and "controller" not in str(written)
+    assert '"pid": {"kp": ' in out.read_text(encoding="utf-8")  # ... which a comment names
+    text = out.with_suffix(".md").read_text(encoding="utf-8")
+    assert "| step | pid | `iae_deg_s` |" in text and "pid: {kp: " in text
+
+
+@pytest.mark.parametrize(("entry", "expected"), [
+    ("{test: nope, controller: pid, metric: dead_zone_s, value: 0.1}", "line 3, key targets[1].test: unknown test 'nope' of campaign one-step"),
+    ("{test: step, controller: ibac, metric: dead_zone_s, value: 0.1}", "line 3, key targets[1].controller: unknown controller 'ibac'"),
+    ("{test: step, controller: pid, metric: dead_time, value: 0.1}", "line 3, key targets[1].metric: unknown metric 'dead_time'"),
+    ("{test: step, controller: pid, metric: overshoot_pct, value: 0.0}", "line 3, key targets[1].value: the residual's scale must be positive"),
+    ("{test: step, controller: pid, metric: dead_zone_s, valeu: 0.1}", "line 3, key targets[1].valeu: unknown key 'valeu'"),
+])
+def test_a_bad_targets_file_is_a_one_line_error(entry: str, expected: str, step_campaign: Path, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    targets = tmp_path / "targets.yaml"
+    targets.write_text(f"targets:\n  - {{test: step, controller: pid, metric: iae_deg_s, value: 1.0}}\n  - {entry}\n", encoding="utf-8")
+    code = main(["calibrate", "--targets", str(targets), "--campaign", str(step_campaign), "--preset", "realistic",
+                 "--fit", "plant.tc", "--out", str(tmp_path / "x.yaml")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{targets}, {expected}" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--fit", "plant.tc"], "name the campaign its tests and controllers come from (--campaign NAME)"),
+    (["--campaign", "CAMPAIGN", "--fit", "controller.adrc.omega_c"], "--fit controller.adrc.omega_c: unknown preset key"),
+    (["--campaign", "CAMPAIGN", "--fit", "controller.pid.kp", "--bounds", "controller.pid.kp=-1:3"], "outside the key's range"),
+])
+def test_targets_need_a_campaign_and_its_controllers(args: list[str], expected: str, step_campaign: Path, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    targets = tmp_path / "targets.yaml"
+    targets.write_text("targets:\n  - {test: step, controller: pid, metric: iae_deg_s, value: 1.0}\n", encoding="utf-8")
+    args = [str(step_campaign) if a == "CAMPAIGN" else a for a in args]
+    code = main(["calibrate", "--targets", str(targets), "--preset", "realistic", *args, "--out", str(tmp_path / "x.yaml")])
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and err.count("\n") == 1, err
