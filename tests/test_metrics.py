@@ -104,3 +104,23 @@ def test_improvement() -> None:
     assert metrics.improvement_pct(0.06, 0.007) == pytest.approx(88.333, rel=1e-4)
     assert metrics.improvement_pct(None, 1.0) is None
     assert metrics.improvement_pct(0.0, 1.0) is None
+
+
+def test_stick_slip_span_times_the_episodes_after_the_start_not_the_dead_zone() -> None:
+    """A step that starts after 60 ms, then moves in stick-slip (20 ms sliding, 30 ms stuck) from 0.26 to 0.37 s, slides
+    smoothly to 0.57 s and stick-slips again to 0.95 s (the paper's Fig. 7A): the span is 0.11 + 0.38 s less the slips
+    at the ends of each episode (timed from the first stuck to the last stuck);
+    merged across the smooth 0.2 s or with the dead zone it would be ≥ 0.69 s."""
+    t = np.arange(1, 1501) * DT
+    rate = np.zeros_like(t)  # deg/s
+    for begin, end in ((0.26, 0.37), (0.57, 0.95)):
+        phase = (t - begin) % 0.05
+        rate[(t >= begin) & (t < end) & (phase < 0.02)] = 4.0  # slip; stuck otherwise
+    rate[(t >= 0.37) & (t < 0.57)] = 4.0  # sliding smoothly between the episodes
+    angle = np.cumsum(rate) * DT
+    ref = np.where(t >= 0.2, angle[-1], 0.0)  # at rest on the target after 0.95 s
+    signals = {"test_t_s": t, "ref_deg": ref, "angle_deg": angle, "power_w": np.zeros_like(t)}
+    span = metrics.compute(signals, "step")["stick_slip_span_s"]
+    assert 0.49 - 4 * 0.03 < span < 0.49  # each end loses a slip (20 ms) and half the speed window (10 ms)
+    smooth = {**signals, "angle_deg": np.minimum(np.clip(t - 0.26, 0, None) * 4.0, angle[-1] - 0.1)}
+    assert metrics.compute(smooth, "step")["stick_slip_span_s"] == 0.0  # one stop (0.1° short of the target) is no episode
