@@ -49,6 +49,7 @@ from bench.config import BusSection, CampaignConfig, CampaignTest, ControllerSpe
 from bench.errors import BenchError
 from bench.loop import Outcome, Phase, StopRequest
 from bench.recorder import read_signals
+from bench.runner import RunRecord
 from drivers.yamlconfig import ConfigError, build
 from plant_emulator.params import PlantParams, Preset, SensorParams, load_preset, shipped_presets
 
@@ -295,8 +296,8 @@ def simulate(recording: Recording, preset: Preset) -> dict[str, np.ndarray]:
 
 
 def twin_run(campaign: CampaignConfig, station: StationConfig, preset: Preset, test: CampaignTest, spec: ControllerSpec,
-             what: str) -> tuple[dict[str, float | None], dict[str, np.ndarray]]:
-    """One lock-step run on the in-process emulator in a scratch folder: (its metrics, its test-phase signals).
+             what: str) -> tuple[RunRecord, dict[str, np.ndarray]]:
+    """One lock-step run on the in-process emulator in a scratch folder: (its record, its test-phase signals).
 
     :raises BenchError: the run failed (``what`` names it).
     """
@@ -312,7 +313,7 @@ def twin_run(campaign: CampaignConfig, station: StationConfig, preset: Preset, t
             connection.close()
         if record.outcome == Outcome.ERROR.value:
             raise BenchError(f"{what}: the twin run failed: {record.error}")
-        return record.metrics, _test_phase(read_signals(out / "run" / "signals.csv"))
+        return record, _test_phase(read_signals(out / "run" / "signals.csv"))
 
 
 def spreads(recordings: Sequence[Recording]) -> dict[str, float]:

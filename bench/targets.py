@@ -38,7 +38,7 @@ from bench.errors import BenchError
 from drivers.yamlconfig import ConfigError, LocatedDict, build, load_yaml, ranged
 from plant_emulator.params import Preset, SensorParams, load_preset
 
-#: Residual of a target whose metric is not defined in a run (the rudder never moved, say): ten scales off.
+#: Residual of a target whose metric is not defined in a run (the rudder never moved, a safety trip): ten scales off.
 UNDEFINED_RESIDUAL = 10.0
 
 
@@ -134,19 +134,23 @@ class TargetObjective:
         preset = with_values(self.base, {k: v for k, v in values.items() if not k.startswith(CONTROLLER_PREFIX)})
         return preset, with_controller_values(self.campaign, {k: v for k, v in values.items() if k.startswith(CONTROLLER_PREFIX)})
 
-    def traces(self, u: Sequence[float] | np.ndarray) -> list[dict[str, float | None]]:
-        """The metrics of every targeted run at ``u``."""
+    def traces(self, u: Sequence[float] | np.ndarray) -> list[dict[str, Any]]:
+        """Outcome and metrics of every targeted run at ``u``; a run cut short (a safety trip) defines no metric."""
         preset, campaign = self.apply(u)
         tests = {t.name: t for t in campaign.tests}
         specs = {c.name: c for c in campaign.controllers}
-        return [twin_run(campaign, self.station, preset, tests[test], specs[controller], f"{test} / {controller}")[0]
-                for test, controller in self.runs]
+        traces = []
+        for test, controller in self.runs:
+            record, _ = twin_run(campaign, self.station, preset, tests[test], specs[controller], f"{test} / {controller}")
+            traces.append({"outcome": record.outcome, "trip": record.trip.get("reason") if record.trip else None,
+                           "metrics": {} if record.cut_short else record.metrics})
+        return traces
 
-    def achieved(self, traces: Sequence[dict[str, float | None]]) -> list[float | None]:
+    def achieved(self, traces: Sequence[dict[str, Any]]) -> list[float | None]:
         by_run = dict(zip(self.runs, traces, strict=True))
-        return [by_run[(t.test, t.controller)].get(t.metric) for t in self.targets]
+        return [by_run[(t.test, t.controller)]["metrics"].get(t.metric) for t in self.targets]
 
-    def residuals(self, traces: Sequence[dict[str, float | None]]) -> np.ndarray:
+    def residuals(self, traces: Sequence[dict[str, Any]]) -> np.ndarray:
         values = []
         for target, value in zip(self.targets, self.achieved(traces), strict=True):
             defined = value is not None and math.isfinite(value)
@@ -156,12 +160,14 @@ class TargetObjective:
     def __call__(self, u: np.ndarray) -> np.ndarray:
         return self.residuals(self.traces(u))
 
-    def errors(self, traces: Sequence[dict[str, float | None]]) -> dict[str, Any]:
+    def errors(self, traces: Sequence[dict[str, Any]]) -> dict[str, Any]:
         rows = []
+        outcomes = dict(zip(self.runs, traces, strict=True))
         for target, value in zip(self.targets, self.achieved(traces), strict=True):
             defined = value is not None and math.isfinite(value)
             error = value - target.value if defined else None  # type: ignore[operator]
-            rows.append({"achieved": value, "error": error,
+            run = outcomes[(target.test, target.controller)]
+            rows.append({"achieved": value, "error": error, "outcome": run["outcome"], "trip": run["trip"],
                          "error_pct": 100.0 * error / abs(target.value) if error is not None and target.value else None,
                          "met": None if target.tolerance is None else bool(error is not None and abs(error) <= target.tolerance)})
         return {"targets": rows}
@@ -218,7 +224,8 @@ def _report(objective: TargetObjective, result: dict[str, Any], targets_path: Pa
     rows = []
     for target, before, after in zip(objective.targets, result["before"]["targets"], result["after"]["targets"], strict=True):
         rows.append({**dataclasses.asdict(target), "scale": target.unit, "before": before["achieved"], "achieved": after["achieved"],
-                     "error": after["error"], "error_pct": after["error_pct"], "met": after["met"]})
+                     "error": after["error"], "error_pct": after["error_pct"], "met": after["met"],
+                     "outcome": after["outcome"], "trip": after["trip"]})
     return {
         "preset": str(out), "base": base_name, "campaign": objective.campaign.name, "targets_file": str(targets_path),
         "runs": [{"run": f"{test} / {controller}"} for test, controller in objective.runs],
@@ -244,8 +251,9 @@ def markdown(report: dict[str, Any]) -> str:
     for t in report["targets"]:
         error = "–" if t["error"] is None else f"{t['error']:+.4g}" + (f" ({t['error_pct']:+.0f} %)" if t["error_pct"] is not None else "")
         met = "–" if t["met"] is None else ("yes" if t["met"] else f"no (± {t['tolerance']:g})")
+        fitted = _number(t["achieved"]) if t["achieved"] is not None or not t["trip"] else f"trip: {t['trip']}"
         lines.append(f"| {t['test']} | {t['controller']} | `{t['metric']}` | {t['value']:.4g} | {_number(t['before'])} | "
-                     f"{_number(t['achieved'])} | {error} | {met} |")
+                     f"{fitted} | {error} | {met} |")
     lines += ["", "| key | base | fitted | sd | bounds |", "|---|---|---|---|---|"]
     for name, p in report["parameters"].items():
         if p["identifiable"]:

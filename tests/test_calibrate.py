@@ -121,7 +121,8 @@ def test_metric_targets_recover_a_plant_key_and_a_pid_gain(step_campaign: Path, 
     truth = with_values(load_preset("realistic"), {"plant.tc": TARGET_TRUTH["plant.tc"]})
     truth_campaign = with_controller_values(campaign, {"controller.pid.kp": TARGET_TRUTH["controller.pid.kp"]})
     station = dataclasses.replace(load_station("emulated"), trace="none")
-    measured, _ = twin_run(truth_campaign, station, truth, campaign.tests[0], truth_campaign.controllers[0], "truth")
+    record, _ = twin_run(truth_campaign, station, truth, campaign.tests[0], truth_campaign.controllers[0], "truth")
+    measured = record.metrics
     targets = tmp_path / "targets.yaml"
     targets.write_text(yaml.safe_dump({"targets": [
         {"test": "step", "controller": "pid", "metric": "energy_j", "value": measured["energy_j"], "tolerance": 0.5},

@@ -48,7 +48,6 @@ class IbacParams:
     observer: Literal["exact", "euler"] = "exact"
     sigma1_feedforward: bool = False
     sigma1_taper_rad_s: float = ranged(0.0, 0.0, 10.0, "ω_d of σ1(ω) when the σ1 terms are fed forward")
-    preload: bool = False  # breakaway pre-load at the command (IbacController.friction_term); on in the paper campaign
     adapt: bool = True
     gamma_theta: float = ranged(0.01, 0.0, 100.0)
     gamma_load: float = ranged(1e4, 0.0, 1e9)
@@ -113,7 +112,11 @@ class IbacController:
         alpha1 = dtheta_d + p.k1 * e1 + p.ki * self.chi
         e2 = alpha1 - w
         dalpha1 = ddtheta_d + p.k1 * (dtheta_d - w) + p.ki * e1
-        phi = self.friction_term(w, alpha1)
+        fr = self.friction
+        phi = fr.sigma0 * self.observer.z0
+        if p.sigma1_feedforward:
+            sigma1 = fr.sigma1 * (math.exp(-(w / p.sigma1_taper_rad_s) ** 2) if p.sigma1_taper_rad_s > 0 else 1.0)
+            phi += sigma1 * (w - fr.rate(w) * self.observer.z1)
         torque = self.j * dalpha1 + e1 + self.k2 * e2 + self.b * w + self.theta_f * phi + self.load  # rudder N·m
         if p.form == "speed":
             command, raw = self._speed_command(torque, w, p_l, e2, dt)
@@ -128,24 +131,6 @@ class IbacController:
         self._last = {"ibac_theta_f": self.theta_f, "ibac_load_nm": self.load, "ibac_z0_urad": self.observer.z0 * 1e6,
                       "ibac_speed_est_deg_s": math.degrees(w), "ibac_e2_deg_s": math.degrees(e2)}
         return command
-
-    def friction_term(self, w: float, alpha1: float) -> float:
-        """The friction the command cancels: σ0·ẑ0 (+ the σ1 terms if fed forward), pre-loaded at a start.
-
-        From rest the bristle observer knows no friction (ẑ0 grows only with ω̂), so a start would wait for the
-        integral action to build the breakaway pressure. With ``preload``, while the rudder is stuck (|ω̂| below
-        the Stribeck speed) and the virtual control α1 asks it to move, the term is the identified breakaway
-        torque Ts in that direction (or the observer's, if larger): the pump builds the breakaway pressure at
-        once, at the command and at every reversal.
-        """
-        p, fr = self.params, self.friction
-        phi = fr.sigma0 * self.observer.z0
-        if p.sigma1_feedforward:
-            sigma1 = fr.sigma1 * (math.exp(-(w / p.sigma1_taper_rad_s) ** 2) if p.sigma1_taper_rad_s > 0 else 1.0)
-            phi += sigma1 * (w - fr.rate(w) * self.observer.z1)
-        if p.preload and abs(w) < fr.ws and abs(alpha1) > fr.ws:
-            phi = math.copysign(max(fr.ts, phi * math.copysign(1.0, alpha1)), alpha1)
-        return phi
 
     def _speed_command(self, torque: float, w: float, p_l: float, e2: float, dt: float) -> tuple[Command, float]:
         p = self.params
