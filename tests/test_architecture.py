@@ -41,10 +41,10 @@ def test_layering() -> None:
     for path, names in imports("drivers").items():
         assert not any(n.startswith("plant_emulator") for n in names), path
     users = {path for path, names in imports("bench").items() if any(n.startswith("plant_emulator") for n in names)}
-    # calibrate.py writes presets and montecarlo.py draws them: both need the preset schema, as the runner does;
+    # calibrate.py and targets.py write presets and montecarlo.py draws them: they need the preset schema, as the runner does;
     # parallel.py compiles the plant once (numba cache) before its workers start
     assert users <= {Path("bench/station.py"), Path("bench/runner.py"), Path("bench/config.py"), Path("bench/cli.py"),
-                     Path("bench/calibrate.py"), Path("bench/montecarlo.py"), Path("bench/parallel.py")}
+                     Path("bench/calibrate.py"), Path("bench/targets.py"), Path("bench/montecarlo.py"), Path("bench/parallel.py")}
 
 
 def test_every_module_says_what_it_is_for() -> None:
