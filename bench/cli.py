@@ -196,9 +196,28 @@ def _pool(args: argparse.Namespace, station: StationConfig, runs: int) -> Any:
 
 
 def _emulate(rest: list[str]) -> int:
+    """``bench emulate [--station S] OPTIONS``: the emulator's own options; a station gives the devices to serve
+    (from its DBC files and EDS paths), and its bus unless ``--interface`` is given."""
+    from plant_emulator.cli import ServedStation
     from plant_emulator.cli import main as emulator_main
 
-    return emulator_main(rest, prog="bench emulate")
+    chooser = argparse.ArgumentParser(add_help=False)
+    chooser.add_argument("--station", default=None)
+    known, rest = chooser.parse_known_args(rest)
+    if known.station is None:
+        return emulator_main(rest, prog="bench emulate")
+    try:
+        station = load_station(known.station)
+    except ConfigError as error:
+        print(f"bench emulate: {one_line(error)}", file=sys.stderr)
+        return EXIT_ERROR
+    if "--interface" not in rest:
+        bus = station.bus
+        port = bus.options.get("port")
+        rest = ["--interface", bus.interface, "--channel", bus.channel, "--bitrate", str(bus.bitrate),
+                *(["--port", str(port)] if port is not None else []), *rest]
+    served = ServedStation(station.devices, station.dbc_files, station.base_dir, station.emulator_node_id)
+    return emulator_main(rest, prog="bench emulate", station=served)
 
 
 @contextmanager

@@ -6,10 +6,12 @@ import json
 import signal
 import sys
 import time
-from dataclasses import replace
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from drivers.devices import default_devices
+from dbc import DBC_PATH
+from drivers.devices import DeviceConfig, default_devices
 from drivers.errors import DeviceError
 from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
@@ -57,7 +59,18 @@ def default_channel(interface: str) -> str:
     return "rudder-bench"
 
 
-def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
+@dataclass(frozen=True)
+class ServedStation:
+    """A station's devices for the emulator to serve (``bench emulate --station``; the bench validated them)."""
+
+    devices: Mapping[str, DeviceConfig]
+    dbc_files: tuple[str, ...]
+    base_dir: Path | None
+    simulator_node_id: int
+
+
+def main(argv: list[str] | None = None, prog: str = "plant-emulator", station: ServedStation | None = None) -> int:
+    """Serve until stopped; ``station``: serve its devices from its DBC files (default: the shipped rig's)."""
     args = build_parser(prog).parse_args(argv)
     if args.list_params:
         for name, default, doc in parameter_docs():
@@ -66,13 +79,18 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
     try:
         faults = [parse_fault(item) for item in args.fault]
         preset = load_preset(args.preset)
-        devices, base_dir, simulator_id = default_devices(), None, SIMULATOR_NODE_ID
+        dbc_files: tuple[str, ...] = (str(DBC_PATH),)
+        if station is None:
+            devices, base_dir, simulator_id = default_devices(), None, SIMULATOR_NODE_ID
+        else:
+            devices, dbc_files = dict(station.devices), station.dbc_files
+            base_dir, simulator_id = station.base_dir, station.simulator_node_id
         for node, node_id in (_parse_node_id(item) for item in args.node_id):
             device_name = next((n for n, d in devices.items() if d.dbc_node == node), None)
             if device_name is None:
                 raise ValueError(f"--node-id {node}={node_id}: no device has dbc_node {node}")
             devices[device_name] = replace(devices[device_name], node_id=node_id)
-        codec = Codec(node_ids={d.dbc_node: d.node_id for d in devices.values()})
+        codec = Codec(dbc_files, node_ids={d.dbc_node: d.node_id for d in devices.values() if d.node_id})
         options = {"port": args.port} if args.port is not None else {}
         config = BusConfig(args.interface, args.channel or default_channel(args.interface), args.bitrate, options)
         bus = open_bus(config)

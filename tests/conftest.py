@@ -94,20 +94,22 @@ def udp_bus(port: int) -> can.BusABC:
 
 
 class EmulatorProcess:
-    """``plant-emulator`` in a separate process, on udp_multicast ``port`` or on SocketCAN ``channel``.
+    """``plant-emulator`` in a separate process, on udp_multicast ``port`` or on SocketCAN ``channel``
+    (``command``: ``("bench", "emulate", "--station", FILE)`` serves that station's devices).
 
     Stopped with SIGINT; its ``--state-file`` (counters, drive state) is read after it ends.
     """
 
-    def __init__(self, port: int | None, *extra: str, socketcan: str | None = None) -> None:
+    def __init__(self, port: int | None, *extra: str, socketcan: str | None = None,
+                 command: tuple[str, ...] = ("plant_emulator",)) -> None:
         self.port = port
         self.socketcan = socketcan
         where = ["--interface", "socketcan", "--channel", socketcan] if socketcan else \
-            ["--interface", "udp_multicast", "--port", str(port)]
+            ["--interface", "udp_multicast", "--port", str(port)] if port is not None else []  # [] = the station's bus
         self.state_file = Path(os.environ.get("TMPDIR", "/tmp")) / f"emu-state-{os.getpid()}-{port or socketcan}.json"
         self.state_file.unlink(missing_ok=True)
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "plant_emulator", *where, "--state-file", str(self.state_file), *extra],
+            [sys.executable, "-m", *command, *where, "--state-file", str(self.state_file), *extra],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
         )
         assert self.process.stdout is not None

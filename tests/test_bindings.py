@@ -11,6 +11,8 @@ import functools
 import itertools
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,7 @@ from drivers.protocol import Codec
 from drivers.sensors import BenchUnits
 from drivers.yamlconfig import ConfigError
 from plant_emulator.emulator import Emulator
+from tests.conftest import ROOT, EmulatorProcess
 from tests.test_safety import assert_tripped, drop, run_with_fault
 
 SECOND = DBC_DIR / "second_transmitter.dbc"
@@ -240,3 +243,32 @@ def test_the_ivt_current_goes_through_the_wire_and_back_within_a_milliamp(amps: 
     codec, binding = _ivt_codec()
     frame = codec.encode("IVT_CURRENT", {"ResultId": 0, "Status": 0, "Current": binding.to_raw(amps)}, counter=3)
     assert binding.to_bench(codec.decode(frame).values["Current"]) == pytest.approx(amps, abs=0.0005 + 1e-9)
+
+
+def test_an_external_emulator_serves_the_stations_own_devices(quick_runs: dict[str, Path], tmp_path: Path,
+                                                              udp_port: int) -> None:
+    """``bench emulate --station S`` serves S's devices from S's DBC files: over udp_multicast, lock-step, the
+    two-transmitter station records what it records with the emulator in process."""
+    shipped = (ROOT / "bench" / "stations" / "emulated-two-transmitters.yaml").read_text()
+    devices = shipped[shipped.index("devices:"):]
+    station = tmp_path / "two-transmitters-udp.yaml"
+    station.write_text("name: two-transmitters-udp\ndbc: [rudder_bench.dbc, second_transmitter.dbc]\n"
+                       f"bus: {{interface: udp_multicast, channel: 239.74.163.2, options: {{port: {udp_port}}}}}\n"
+                       f"emulator: external\nclock: sync\n{devices}")
+    emulator = EmulatorProcess(None, command=("bench", "emulate", "--station", str(station)))
+    try:
+        assert "PRESS_B" in emulator.banner or "press_b" in emulator.banner, emulator.banner
+        summary = run_campaign(load_campaign("quick"), load_station(str(station)), tmp_path / "out")
+    finally:
+        emulator.stop()
+    assert [run["outcome"] for run in summary["runs"]] == ["pass", "pass"], summary["runs"]
+    for test in ("step_pos", "sine"):
+        assert _signals(tmp_path / "out", test).read_bytes() == _signals(quick_runs["emulated-two-transmitters"], test).read_bytes()
+
+
+def test_bench_emulate_refuses_a_bad_station_in_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\ndevices:\n  press: {profile: cia404, dbc_node: PRESS, node_id: 4, eds: generic_cia404}\n")
+    result = subprocess.run([sys.executable, "-m", "bench", "emulate", "--station", str(bad)], check=False, cwd=ROOT,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and str(bad) in result.stderr, result.stderr
