@@ -490,7 +490,21 @@ def cmd_check(args: argparse.Namespace) -> int:
     finally:
         connection.close()
     print(table)
+    print(_bindings_table(station, codec))
     return EXIT_OK if ok else EXIT_ERROR
+
+
+def _bindings_table(station: StationConfig, codec: Codec) -> str:
+    """Where each bench quantity comes from (``bench check``): device, message and signal, EMCY, and for a plain
+    DBC device its factor and offset (a CANopen device's scaling is the commissioning table's)."""
+    from drivers.bindings import Linear, station_bindings
+
+    rows = ["| bench quantity | device | from | EMCY | conversion |", "| --- | --- | --- | --- | --- |"]
+    for quantity, binding in station_bindings(station.devices, codec, base_dir=station.base_dir).items():
+        conversion = binding.conversion.describe() if isinstance(binding.conversion, Linear) else "see scaling above"
+        rows.append(f"| {quantity} | {binding.device} | {binding.message}.{binding.signal} | {binding.emcy or 'none'} "
+                    f"| {conversion} |")
+    return "\n".join(rows)
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:

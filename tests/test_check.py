@@ -22,6 +22,14 @@ def test_check_against_the_in_process_emulator(capsys: pytest.CaptureFixture[str
     assert "| pmeter | 3 | dbc |" in out
 
 
+def test_check_says_where_each_bench_quantity_comes_from(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", "--station", "emulated-ivt"]) == 0
+    out = capsys.readouterr().out
+    assert "| angle_deg | encoder | ENCODER_TPDO1.Position | EMCY_ENCODER | see scaling above |" in out
+    assert "| current_a | ivt | IVT_CURRENT.Current | none | x0.001 |" in out
+    assert "| energy_j | ivt | IVT_ENERGY.Energy | none | x3600 |" in out
+
+
 def test_check_against_an_external_emulator_names_what_is_wrong(tmp_path: Path, emulator_process: EmulatorProcess) -> None:
     good = station_file(tmp_path, emulator_process.port, clock="sync")
     result = subprocess.run([sys.executable, "-m", "bench", "check", "--station", str(good)], cwd=ROOT,
