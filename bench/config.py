@@ -14,7 +14,7 @@ from typing import Any, Literal
 from bench.montecarlo import MonteCarloSpec
 from bench.ship_schema import AutopilotSpec, WaveSpec, ZigZagSpec
 from dbc import dbc_path
-from drivers.devices import DeviceConfig, MasterConfig, SyncConfig, default_devices
+from drivers.devices import DeviceConfig, MasterConfig, SyncConfig, default_devices, loader_of
 from drivers.transport import BusConfig
 from drivers.yamlconfig import ConfigError, LocatedDict, build, config_path, load_yaml, ranged
 from plant_emulator import loads
@@ -142,10 +142,16 @@ class StationConfig:
             serving = [name for name, device in self.devices.items() if device.dbc_node == node]
             if len(serving) != 1:
                 raise ValueError(f"devices: the bench needs exactly one device with dbc_node {node} (found {serving or 'none'})")
+        loader_of(self.devices)  # at most one load simulator, on its DBC node
 
     def device(self, dbc_node: str) -> DeviceConfig:
         """The device that serves DBC node ``dbc_node`` (one each, checked above)."""
         return next(device for device in self.devices.values() if device.dbc_node == dbc_node)
+
+    @property
+    def loader(self) -> DeviceConfig | None:
+        """The load simulator on the rudder stock (a cia402 device with ``role: loader``), if the station has one."""
+        return loader_of(self.devices)
 
     def node_ids(self) -> dict[str, int]:
         """DBC node -> CANopen node ID, for the codec (COB-IDs move with node IDs)."""

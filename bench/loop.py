@@ -36,6 +36,7 @@ from typing import NamedTuple
 
 from bench.clock import Clock
 from bench.controllers.base import Command, Controller, Measurement, Setpoint
+from bench.loader import LoaderRun
 from bench.recorder import SignalRecorder
 from bench.references import ClosedLoopReference, Reference
 from bench.rig import Readings, Rig
@@ -136,6 +137,7 @@ class RunResult:
     overruns: int = 0
     drive_final_state: str = "unknown"
     drive_error_code: int | None = None
+    loader_final_state: str | None = None  # the load simulator's state after the stop (stations with one)
     stop_reason: str = ""
     transitions: list[tuple[float, str]] = field(default_factory=list)
 
@@ -170,6 +172,9 @@ class ControlLoop:
     :param reference: a function of time, or a :class:`ClosedLoopReference` that also gets the period's
         measurement; its ``columns()`` follow the controller's internals in the row.
     :param load_torque: what the load applies now, N·m (LOAD_COLUMN, last in the row), for a test with a load.
+    :param loader: the station's load simulator for this run: enabled with the drive when the test has a load,
+        commanded every period, disabled on every stop; for a test with a load its commanded and measured torque
+        end the row (instead of ``load_torque``).
     """
 
     def __init__(
@@ -186,6 +191,7 @@ class ControlLoop:
         internals: Sequence[str] = (),
         on_tick: Callable[[Phase, float, Sequence[float]], None] | None = None,
         load_torque: Callable[[], float] | None = None,
+        loader: LoaderRun | None = None,
     ) -> None:
         self.rig = rig
         self.clock = clock
@@ -201,6 +207,7 @@ class ControlLoop:
         self.internals = tuple(internals)
         self.on_tick = on_tick
         self.load_torque = load_torque
+        self.loader = loader
         self.period_s: float = clock.period_s
         self.config = rig.station.safety
         self.result = RunResult(ticks_expected=round(duration_s / self.period_s))
@@ -284,6 +291,8 @@ class ControlLoop:
             raise _Tripped(Trip("bus_off", f"not enabling: bus-off at {errors.bus_off_at:.3f} s in this run ({errors.last})",
                                 self._now(), self._tick))
         self.rig.drive.goal = Goal.ENABLED
+        if self.loader is not None:
+            self.loader.enable()  # with the drive, for a test with a load
         limit = math.ceil(self.config.enable_timeout_s / self.period_s)
         for _ in range(limit):
             now, overrun = self._begin_period()
@@ -291,7 +300,7 @@ class ControlLoop:
             meas, flags = self._measure(now, require_enabled=False)
             self._send_command(now, Command())
             self._record(now, Phase.ENABLE, Setpoint(meas.angle_deg), Command(), flags, overrun, meas)
-            if self._last_state is State.OPERATION_ENABLED:
+            if self._last_state is State.OPERATION_ENABLED and (self.loader is None or self.loader.enabled(now)):
                 return
         raise _Tripped(Trip("enable_timeout", f"drive still {self._state_name()} after {self.config.enable_timeout_s} s", self._now(), self._tick))
 
@@ -329,19 +338,26 @@ class ControlLoop:
                 silent_ticks = silent_ticks + 1 if state is None else 0
                 if silent_ticks > self.config.stale_periods:
                     break  # the drive cannot be reached: its configured supervision reacts (0x6007)
+                loader_off = self.loader is None or self.loader.stop(now)  # its torque to zero, then disabled
                 if state is not None and not state.power_enabled:
                     drive.goal = Goal.DISABLED
-                    stopped_ticks += 1
+                    stopped_ticks += loader_off
                 self._send_command(now, Command())
                 self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
                 if stopped_ticks >= 3:
                     break
             drive.goal = Goal.DISABLED
+            if self.loader is not None:
+                self.loader.simulator.goal = Goal.DISABLED
             now, _ = self._begin_period(check=False)
             self._send_command(now, Command())
             self._record(now, Phase.STOP, Setpoint(0.0), Command(), Flag.NONE, False, self._try_measure(now))
             state = drive.state(now)
             self.result.drive_final_state = state.name if state is not None else "unknown (no drive status; its configured supervision reacts)"
+            if self.loader is not None:
+                loader_state = self.loader.simulator.state(now)
+                self.result.loader_final_state = (loader_state.name if loader_state is not None else
+                                                  "unknown (no loader status; its configured supervision reacts)")
         except Exception as error:  # noqa: BLE001 - the stop path must finish; reported, not raised
             self.result.drive_final_state = f"unknown (stop failed: {type(error).__name__}: {error})"
         finally:
@@ -398,6 +414,8 @@ class ControlLoop:
             trip = self.safety.check_angle(encoder.angle_deg, now, self._tick)
             if trip is None and (problem := rig.heartbeat_problem(now, self.config.heartbeat_timeout_s)):
                 trip = Trip(f"heartbeat_{problem[0].lower()}", f"{problem[0]}: {problem[1]}", now, self._tick)
+            if trip is None and self.loader is not None and (problem := self.loader.problem(now, require_enabled)):
+                trip = Trip(*problem, now, self._tick)
             if trip is None and require_enabled:
                 trip = self._check_plausibility(encoder.angle_deg, status.velocity_rpm, now)
         meas = _measurement(now, readings)
@@ -452,6 +470,8 @@ class ControlLoop:
     def _send_command(self, now: float, command: Command) -> None:
         msg = self.rig.drive.command(now, velocity_rpm=command.velocity_rpm, torque_nm=command.torque_nm)
         self.rig.check_sends()
+        if self.loader is not None:
+            self._send_load(self.loader, now)  # after the drive's command, the one the synchronous window is kept for
         if msg is None:  # the transmit queue refused it: counted; the wire columns keep the last command sent
             return
         self.rig.record_sent(msg)
@@ -459,6 +479,17 @@ class ControlLoop:
         scaling = self.rig.drive.scaling  # in bench units, as bench replay reads them back
         self._wire = (scaling.rpm(int(sent["TargetVelocity"])), scaling.torque_nm(int(sent["TargetTorque"])),
                       float(sent["Controlword"]))
+
+    def _send_load(self, loader: LoaderRun, now: float) -> None:
+        """LOADER_RPDO1: the load model's torque at the measured angle (nan while the encoder has not answered)."""
+        try:
+            angle = self.rig.encoder.read(now).angle_deg
+        except (StaleDataError, ProtocolError):
+            angle = float("nan")
+        msg = loader.send(now, angle)
+        self.rig.check_sends()
+        if msg is not None:
+            self.rig.record_sent(msg)
 
     def _record(
         self,
@@ -494,6 +525,8 @@ class ControlLoop:
             row += tuple(float(values.get(name, float("nan"))) for name in self._reference_columns)
         if self.load_torque is not None:
             row += (float(self.load_torque()),)  # in every phase: the water acts on the rudder from the first period
+        elif self.loader is not None and self.loader.loaded:
+            row += self.loader.row()  # what the model asked for, what the loader measured
         self.recorder.append(row)
         if self.on_tick is not None:
             self.on_tick(phase, now - self._t_run0, row)

@@ -31,6 +31,7 @@ from bench.config import CampaignConfig, CampaignTest, ControllerSpec, StationCo
 from bench.controllers.base import ControllerContext
 from bench.echo_clock import EchoClock
 from bench.errors import BenchError
+from bench.loader import LOAD_MEASURED_COLUMN, LoaderRun
 from bench.loop import (
     BASE_COLUMNS,
     CUT_SHORT,
@@ -241,15 +242,15 @@ def execute_run(campaign: CampaignConfig, station: StationConfig, run: PlannedRu
         if own:
             connection.close()
 def refuse_unloaded(campaign: CampaignConfig, station: StationConfig) -> None:
-    """A test with a ``load:`` needs something to apply it: today the in-process emulator (no load simulator device yet).
+    """A test with a ``load:`` needs something to apply it: the station's load simulator, or the in-process emulator.
 
     :raises BenchError: naming the station and the tests, so a rig run is never silently unloaded.
     """
     needing = [test.name for test in campaign.tests if test.load is not None]
-    if needing and station.emulator != "in_process":
+    if needing and station.loader is None and station.emulator != "in_process":
         raise BenchError(f"station {station.name}: test{'s' if len(needing) > 1 else ''} {', '.join(needing)} need a load on "
-                         f"the rudder stock, and the station has no load simulator (emulator: {station.emulator}; "
-                         "only the in-process emulator applies a load model)")
+                         f"the rudder stock, and there is no load simulator in station {station.name} (emulator: "
+                         f"{station.emulator}; add a cia402 device with role: loader, or run on the in-process emulator)")
 
 
 def relief_bar(station: StationConfig, preset: Preset) -> float:
@@ -422,12 +423,16 @@ def _run_one(
     _write_json(run_dir / "meta.json", meta)
     ship_columns = reference.columns() if isinstance(reference, references.ClosedLoopReference) else ()
     emulator = connection.emulator
-    # the applied load: the in-process emulator knows it (a rig's would come from its load simulator, which does not exist yet)
-    load_torque = (lambda: emulator.load_torque_nm) if emulator is not None and test.load is not None else None
-    load_columns = (LOAD_COLUMN,) if load_torque is not None else ()
+    load = loads.make(test.load, campaign.base_dir) if test.load is not None else None
+    # the load: a station's load simulator, commanded by the bench (commanded and measured torque recorded), or else
+    # the in-process emulator's load input (the torque it applied recorded)
+    load_torque = (lambda: emulator.load_torque_nm) if emulator is not None and load is not None and station.loader is None else None
+    load_columns = ((LOAD_COLUMN, LOAD_MEASURED_COLUMN) if station.loader is not None and load is not None
+                    else (LOAD_COLUMN,) if load_torque is not None else ())
     recorder = SignalRecorder(run_dir / "signals.csv", BASE_COLUMNS + internals + ship_columns + load_columns)
     trace = TraceRecorder(run_dir, station.trace, station.bus.channel, max_clamp_s=station.period_s) if station.trace != "none" else None
     rig = Rig(station, connection.codec, connection.bus, connection.emulator.pump if connection.emulator else None, trace)
+    loader = LoaderRun(rig.loader, load) if rig.loader is not None else None
     clock = _make_clock(station, connection)
     rig.use_clock(clock)
 
@@ -452,9 +457,9 @@ def _run_one(
             progress.advance(t)
 
     loop = ControlLoop(rig, clock, SafetyLayer(station.safety, station.period_s), controller, reference,
-                       test.duration_s, recorder, stop, wait_s, internals, on_tick, load_torque)
-    if connection.emulator is not None and test.load is not None:
-        connection.emulator.set_load(loads.make(test.load, campaign.base_dir))
+                       test.duration_s, recorder, stop, wait_s, internals, on_tick, load_torque, loader)
+    if load_torque is not None and emulator is not None:
+        emulator.set_load(load)
     meta["relief_bar"] = relief_bar(station, preset)
     try:
         if station.emulator != "none":
@@ -500,6 +505,8 @@ def _run_one(
         meta["trace"] = {"frames": trace.frames, "clamped": trace.clamped, "inversions": trace.inversions}
     if connection.emulator is not None and connection.emulator.load is not None:
         meta["load_peak_torque_nm"] = connection.emulator.load_peak_nm
+    if loader is not None and loader.loaded:
+        meta["load_peak_torque_nm"], meta["load_peak_measured_nm"] = loader.peak_commanded_nm, loader.peak_measured_nm
     _write_json(run_dir / "meta.json", meta)
     return RunRecord(
         test=test.name,
@@ -746,6 +753,7 @@ def _result_meta(result: RunResult, rig: Rig, loop: ControlLoop, outcome: Outcom
         "stop_reason": result.stop_reason,
         "drive_final_state": result.drive_final_state,
         "drive_error_code": result.drive_error_code,
+        **({"loader_final_state": result.loader_final_state} if result.loader_final_state is not None else {}),
         "drive_transitions": result.transitions,
         "ticks_expected": result.ticks_expected,
         "ticks_run": result.ticks_run,

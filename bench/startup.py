@@ -167,7 +167,7 @@ def commission_station(station: StationConfig, codec: Codec, bus: can.BusABC, co
     """
     devices: dict[str, DeviceConfig] = dict(station.devices)
     for name, device in devices.items():
-        if device.profile == "cia402":
+        if device.profile == "cia402" and device.role == "drive":  # a load simulator stays in its own mode (cst)
             devices[name] = replace(device, mode="cst" if controller_mode == MODE_CST else "csv")
     run = partial(survey, bus, devices, station.master, station.sync, partial(pdo_mappings, codec), pump=pump,
                   base_dir=station.base_dir, own_ids=codec.ids_sent_by("BENCH"))

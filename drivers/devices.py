@@ -11,6 +11,7 @@ codec cannot disagree.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, Literal
@@ -70,7 +71,8 @@ class DeviceConfig:
 
     ``dbc_node`` is the DBC node whose messages this device sends and receives (``DRIVE``,
     ``ENCODER``, ``PMETER``, ``PRESS`` in the shipped DBC). ``sdo`` holds extra writes, keyed
-    ``"0x6072"`` or ``"0x1016.1"``; each is read back after writing.
+    ``"0x6072"`` or ``"0x1016.1"``; each is read back after writing. ``role: loader`` makes a cia402
+    drive the load simulator on the rudder stock (dbc_node ``LOADER``, mode ``cst``) instead of the pump's drive.
     """
 
     profile: Profile
@@ -83,6 +85,7 @@ class DeviceConfig:
     heartbeat_ms: int = ranged(100, 0, 65535, "0x1017 producer heartbeat time; 0 = none")
     # cia402
     mode: Literal["csv", "cst"] = "csv"
+    role: Literal["drive", "loader"] = "drive"
     supervision: Supervision = field(default_factory=Supervision)
     velocity_rpm_per_unit: float | None = None  # None: from 0x60A9 (SI unit velocity)
     rated_torque_nm: float | None = None  # None: from 0x6076 (mN·m); torque objects are per mille of it
@@ -101,6 +104,8 @@ class DeviceConfig:
             raise ValueError("sign must be +1 or -1")
         if self.profile == "cia402" and not (self.supervision.heartbeat_consumer_ms or self.supervision.rpdo_timeout_ms):
             raise ValueError("supervision: a drive needs heartbeat_consumer_ms or rpdo_timeout_ms (or both)")
+        if self.role == "loader" and (self.profile != "cia402" or self.mode != "cst"):
+            raise ValueError("role loader: the load simulator is a cia402 drive in mode cst (cyclic synchronous torque)")
 
     @property
     def analog_channels(self) -> dict[str, int]:
@@ -144,6 +149,27 @@ def default_devices() -> dict[str, DeviceConfig]:
         "press": DeviceConfig(profile="cia404", dbc_node="PRESS", node_id=4, eds="generic_cia404",
                               expect=Identity(device_type=0x00020194), channels={"p1": 1, "p2": 2}),
     }
+
+
+#: The DBC node of the load simulator (a station's device with ``role: loader``).
+LOADER_NODE: Final = "LOADER"
+
+
+def default_loader() -> DeviceConfig:
+    """The shipped load simulator: a CiA-402 torque drive on the rudder stock (node 5, rated 30 kN·m in its EDS)."""
+    return DeviceConfig(profile="cia402", dbc_node=LOADER_NODE, node_id=5, eds="generic_cia402_loader", mode="cst",
+                        role="loader", expect=Identity(device_type=0x00020192))
+
+
+def loader_of(devices: Mapping[str, DeviceConfig]) -> DeviceConfig | None:
+    """The station's load simulator, or None; :raises ValueError: more than one, or one not on dbc_node LOADER."""
+    loaders = [(name, device) for name, device in devices.items() if device.role == "loader"]
+    if len(loaders) > 1:
+        raise ValueError(f"devices: at most one load simulator (role: loader), found {', '.join(n for n, _ in loaders)}")
+    for name, device in devices.items():
+        if (device.role == "loader") != (device.dbc_node == LOADER_NODE):
+            raise ValueError(f"devices.{name}: the load simulator (role: loader) and only it has dbc_node {LOADER_NODE}")
+    return loaders[0][1] if loaders else None
 
 
 def eds_path(device: DeviceConfig, base_dir: Path | None = None) -> Path:

@@ -31,18 +31,19 @@ import can
 import numpy as np
 
 from drivers.channel import Inbox, Outbox
-from drivers.devices import DeviceConfig, default_devices, eds_path
+from drivers.devices import LOADER_NODE, DeviceConfig, default_devices, eds_path
 from drivers.protocol import Codec, MessageSpec, heartbeat_name
 from drivers.sensors import pressure_signals
 from plant_emulator import model as m
 from plant_emulator.devices import DeviceBus, EmulatedDevice, SimulatorNode
 from plant_emulator.faults import Fault, FaultInjector
+from plant_emulator.loader import LoaderModel
 from plant_emulator.loads import LoadModel
 from plant_emulator.nodes import DriveModel, EncoderModel, PowerMeterNode, PressureModel
 from plant_emulator.params import Preset, load_preset, shipped_presets
 from plant_emulator.plant import Plant
 
-DeviceModel = DriveModel | EncoderModel | PressureModel  # the plant side of each emulated CANopen device
+DeviceModel = DriveModel | EncoderModel | PressureModel | LoaderModel  # the plant side of each emulated CANopen device
 
 log = logging.getLogger(__name__)
 
@@ -134,22 +135,30 @@ class Emulator:
     def set_load(self, load: LoadModel | None) -> None:
         """Drive the plant's external load input with ``load`` from now on (its time counts from now).
 
-        The station has no load simulator device: the model's torque is added to the preset's (and any
+        For a station without a load simulator: the model's torque is added to the preset's (and any
         fault's) load for each plant step, the state held from the step's start, as every other input.
+        With one, the bench commands the loader with the model's torque instead (no double load).
         """
+        if load is not None and self.loader is not None:
+            raise ValueError("the station has a load simulator: the bench commands it with the load model; set_load refused")
         self.load = load
         self._load_t0 = self.plant.time
         self.load_torque_nm = self.load_peak_nm = 0.0
 
     def _advance_plant(self, dt: float) -> None:
-        if self.load is None:
+        if self.load is None and self.loader is None:
             self.plant.advance(dt)
             return
         plant = self.plant
-        self.load_torque_nm = self.load.torque(plant.time - self._load_t0, plant.angle_deg, plant.rudder_speed_deg_s)
-        self.load_peak_nm = max(self.load_peak_nm, abs(self.load_torque_nm))
+        extra = 0.0
+        if self.load is not None:
+            self.load_torque_nm = self.load.torque(plant.time - self._load_t0, plant.angle_deg, plant.rudder_speed_deg_s)
+            self.load_peak_nm = max(self.load_peak_nm, abs(self.load_torque_nm))
+            extra = self.load_torque_nm
+        if self.loader is not None:
+            extra += self.loader.step(dt, plant)  # the load simulator's torque on the stock
         held = plant.u[m.U_TLOAD]
-        plant.u[m.U_TLOAD] = held + self.load_torque_nm
+        plant.u[m.U_TLOAD] = held + extra
         plant.advance(dt)
         plant.u[m.U_TLOAD] = held  # exactly what the preset and the faults set
 
@@ -174,7 +183,11 @@ class Emulator:
                                       signals=pressure_signals(self.codec, press.analog_channels),
                                       noise_bar=preset.sensors.pressure_noise_bar, rng=np.random.default_rng(seed + 2))
         self.models: dict[str, DeviceModel] = {"DRIVE": self.drive, "ENCODER": self.encoder, "PRESS": self.pressure}
-        self.device_bus = DeviceBus([self.drive.device, self.encoder.device, self.pressure.device], self._on_sync)
+        loader = by_node.get(LOADER_NODE)  # the load simulator, only when the station lists one
+        self.loader = LoaderModel(LOADER_NODE, self._device(LOADER_NODE), loader, preset.loader) if loader else None
+        if self.loader is not None:
+            self.models[LOADER_NODE] = self.loader
+        self.device_bus = DeviceBus([model.device for model in self.models.values()], self._on_sync)
         self._sdo_targets = {0x600 + model.node_id: model for model in self.models.values()}
         self._simulator_ids = frozenset({0x600 + self.simulator.node_id, 0x000})
         self._own_ids = self.codec.ids_sent_by("PMETER") | {0x580 + self.simulator.node_id, 0x700 + self.simulator.node_id}
@@ -227,6 +240,9 @@ class Emulator:
             self.injector.bus_events(now, dt)
         self.drive.supervise(self.plant, now)
         self.drive.publish(self.plant)
+        if self.loader is not None:
+            self.loader.supervise(now)
+            self.loader.publish(self.plant)
         self.device_bus.tick(now)
         self._send_due(now)
 
@@ -248,8 +264,8 @@ class Emulator:
             self._sync_ok = msg.dlc <= 1  # a longer frame is no SYNC: the devices raise EMCY 0x8240, the plant waits
         self.device_bus.handle(msg, now)
         model = self._sdo_targets.get(can_id)
-        if model is self.drive:
-            self.drive.refresh()  # 0x6061 follows 0x6060 at once
+        if model is self.drive or (model is not None and model is self.loader):
+            model.refresh()  # 0x6061 follows 0x6060 at once
         elif model is self.encoder:
             self.encoder.preset_check(self.plant.angle_deg)
 
@@ -269,6 +285,8 @@ class Emulator:
             return None
         self.syncs += 1
         self.drive.on_command(now)  # the controlword the synchronous RPDO just applied
+        if self.loader is not None:
+            self.loader.on_command(now)
         if self.clock == "sync":
             self.advance(self.sync_period_s)
         else:
@@ -298,6 +316,8 @@ class Emulator:
         log.info("%s: communication loss 0x%04X, reaction %d", dbc_node, code, reaction)
         if dbc_node == "DRIVE":
             self.drive.on_comm_loss(code, reaction, self.now())
+        elif dbc_node == LOADER_NODE and self.loader is not None:
+            self.loader.on_comm_loss(code, reaction, self.now())
 
     def _nmt_obeyed(self, dbc_node: str, command: int) -> None:
         self.models[dbc_node].on_nmt(command)
@@ -377,6 +397,8 @@ class Emulator:
                     self.handle(msg)
             self._advance_plant(deadline - self._t0_wall - self.plant.time)
             self.drive.on_command(self.now())  # an event-driven RPDO takes effect without a SYNC
+            if self.loader is not None:
+                self.loader.on_command(self.now())
             self._after_step(self.now(), tick)
             deadline += tick
             if time.monotonic() - deadline > 0.1:  # stalled (machine suspended): resynchronise

@@ -117,12 +117,23 @@ class SensorParams:
 
 
 @dataclass(frozen=True)
+class LoaderParams:
+    """The load simulator's torque actuator (served only when the station lists a loader): plant_emulator/MODEL.md §9."""
+
+    time_constant_s: float = ranged(0.005, 1e-4, 1.0, "torque loop of the load simulator as a first-order lag, s")
+    torque_limit_nm: float = ranged(30000.0, 1.0, 1e6, "largest torque it applies to the stock, N·m")
+    speed_limit_deg_s: float = ranged(30.0, 0.1, 1000.0,
+                                      "beyond this stock speed it applies no torque in its direction of motion, °/s")
+
+
+@dataclass(frozen=True)
 class Preset:
     """An emulator preset: plant parameters, sensors, integration step and the initial state."""
 
     description: str = ""
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
+    loader: LoaderParams = field(default_factory=LoaderParams)
     step_s: float = ranged(50e-6, 1e-6, 1e-3, "fixed integration step, s")
     load_torque: float = ranged(0.0, -1e6, 1e6, "constant external load torque on the rudder, N·m")
     friction_scale: float = ranged(1.0, 0.0, 10.0, "multiplies the whole LuGre torque (cold oil: 2)")
@@ -137,7 +148,7 @@ def load_preset(name_or_path: str) -> Preset:
     """Load a shipped preset by name (``realistic``, ``paper``) or a preset file by path.
 
     A preset may start from another (``base: realistic`` or a path relative to it) and override
-    any keys; ``plant:`` and ``sensors:`` merge key by key.
+    any keys; ``plant:``, ``sensors:`` and ``loader:`` merge key by key.
 
     :raises ConfigError: unknown name, missing file, bad YAML, unknown key, bad value, a base loop.
     """
@@ -160,7 +171,7 @@ def _merged(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
     base = _merged(base_path, (*seen, path.resolve()))
     build(Preset, base, str(base_path))  # the base's own mistakes are reported in the base's file
     merged = _overlay(base, raw)
-    for key in ("plant", "sensors"):
+    for key in ("plant", "sensors", "loader"):
         if isinstance(raw.get(key), dict) and isinstance(base.get(key), dict):
             merged[key] = _overlay(base[key], raw[key])
     if "name" not in raw:

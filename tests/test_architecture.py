@@ -42,9 +42,11 @@ def test_layering() -> None:
         assert not any(n.startswith("plant_emulator") for n in names), path
     users = {path for path, names in imports("bench").items() if any(n.startswith("plant_emulator") for n in names)}
     # calibrate.py writes presets and montecarlo.py draws them: both need the preset schema, as the runner does;
-    # parallel.py compiles the plant once (numba cache) before its workers start
+    # parallel.py compiles the plant once (numba cache) before its workers start; loader.py evaluates the campaign's
+    # load model (plant_emulator.loads: pure functions) to command a load simulator on a rig
     assert users <= {Path("bench/station.py"), Path("bench/runner.py"), Path("bench/config.py"), Path("bench/cli.py"),
-                     Path("bench/calibrate.py"), Path("bench/montecarlo.py"), Path("bench/parallel.py")}
+                     Path("bench/calibrate.py"), Path("bench/montecarlo.py"), Path("bench/parallel.py"),
+                     Path("bench/loader.py")}
 
 
 def test_every_module_says_what_it_is_for() -> None:

@@ -70,6 +70,16 @@ devices:
       device_type: 0x00020194
     channels: {p1: 1, p2: 2}   # bench quantity -> analog input (0x9130 sub-index)
     # decimals: 2              # only if 0x6132 cannot be read
+  # loader:                  # a load simulator on the rudder stock (README "Load models": "A load simulator on the bus"):
+  #   profile: cia402         # a CiA-402 drive in cyclic synchronous torque mode; without one, a campaign with a
+  #   role: loader            # load: (solas) is refused on this station
+  #   dbc_node: LOADER        # LOADER_RPDO1 / LOADER_TPDO1 / HEARTBEAT_5 / EMCY_LOADER in the DBC
+  #   node_id: 5
+  #   eds: generic_cia402_loader   # your loader's EDS; its 0x6076 rated torque scales TargetTorque/TorqueActual
+  #   expect: {device_type: 0x00020192}
+  #   mode: cst
+  #   heartbeat_ms: 100
+  #   supervision: {heartbeat_consumer_ms: 50, rpdo_timeout_ms: 10, reaction: quick_stop}   # torque to zero
 safety:
   angle_command_limit_deg: 35.0   # tighten to 5 for the first enable
   angle_trip_deg: 36.0            # and to 7
