@@ -121,7 +121,16 @@ class LoaderRun:
             self.simulator.goal = Goal.ENABLED
 
     def enabled(self, now: float) -> bool:
-        return self.model is None or self.simulator.state(now) is State.OPERATION_ENABLED
+        """Ready for the test: enabled, and applying what it is asked for (within 1 % or two per-mille steps), so the
+        test starts with the stock loaded as the water loads it from the first period on an emulated station."""
+        if self.model is None:
+            return True
+        try:
+            status = self.simulator.status(now)
+        except (StaleDataError, ProtocolError):
+            return False
+        tolerance = max(0.01 * abs(self.commanded_nm), 2e-3 * self.simulator.scaling.rated_torque_nm)
+        return status.state is State.OPERATION_ENABLED and abs(status.torque_nm - self.commanded_nm) <= tolerance
 
     def send(self, now: float, angle_deg: float) -> can.Message | None:
         """Evaluate the load model at ``now`` from the measured angle and stock rate, and command that torque."""

@@ -9,7 +9,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from drivers.devices import default_devices
+from drivers.devices import default_devices, default_loader
 from drivers.errors import DeviceError
 from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
@@ -38,6 +38,9 @@ def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
                         help="realtime: busy-poll the bus for the lowest answer latency (uses a whole core)")
     parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID",
                         help="CANopen node ID of a DBC node, e.g. DRIVE=5")
+    parser.add_argument("--loader", action="store_true",
+                        help="also serve a load simulator (CiA-402 torque drive, node 5, generic_cia402_loader), for a "
+                             "station with role: loader")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     parser.add_argument("--state-file", type=Path, default=None, help="write the final drive state as JSON here on exit")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
@@ -67,6 +70,8 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
         faults = [parse_fault(item) for item in args.fault]
         preset = load_preset(args.preset)
         devices, base_dir, simulator_id = default_devices(), None, SIMULATOR_NODE_ID
+        if args.loader:
+            devices["loader"] = default_loader()
         for node, node_id in (_parse_node_id(item) for item in args.node_id):
             device_name = next((n for n, d in devices.items() if d.dbc_node == node), None)
             if device_name is None:

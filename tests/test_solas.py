@@ -74,7 +74,7 @@ def test_a_pump_too_small_for_the_ship_fails_solas_on_its_measured_time(tmp_path
 def test_a_station_without_a_load_simulator_is_refused_by_name(tmp_path: Path) -> None:
     station = load_station("rig-can0")
     with pytest.raises(BenchError, match=r"station rig-can0: tests main_35p_30s, main_35s_30p, aux_15_15 need a load .*"
-                                         r"no load simulator \(emulator: none"):
+                                         r"no load simulator in station rig-can0 \(emulator: none"):
         run_campaign(SOLAS, station, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 

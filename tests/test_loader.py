@@ -1,0 +1,174 @@
+"""The load simulator on the bus (issue 14 §1): a CiA-402 torque drive on node 5, commissioned, supervised, commanded
+every period with the load model's torque, its torque reaching the plant; refused where a load cannot be applied."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.config import CampaignConfig, StationConfig, load_campaign, load_station
+from bench.errors import BenchError
+from bench.loader import LOAD_MEASURED_COLUMN, LoaderRun
+from bench.loop import LOAD_COLUMN
+from bench.recorder import read_signals
+from bench.rig import Rig
+from bench.runner import refuse_unloaded, run_campaign
+from bench.station import connect, make_codec
+from drivers.cia402 import MODE_CSV, Goal, State
+from drivers.devices import DeviceConfig, Supervision, default_devices, default_loader
+from plant_emulator.loads import ConstantLoad
+from plant_emulator.params import load_preset
+
+LOADER_STATION = load_station("emulated-loader")
+LOAD_NM = 5000.0
+
+
+def _campaign(tmp_path: Path, load: str = f"{{model: constant, torque_nm: {LOAD_NM}}}", duration_s: float = 1.5) -> CampaignConfig:
+    path = tmp_path / "loaded.yaml"
+    path.write_text(f"""name: loaded
+presets: [realistic]
+tests:
+  - name: step_loaded
+    reference: {{type: step, amplitude_deg: 5.0, at_s: 0.2}}
+    duration_s: {duration_s}
+    load: {load}
+controllers:
+  - {{name: pid, type: pid, params: {{kp: 8.0, ki: 4.0}}}}
+""")
+    return load_campaign(str(path))
+
+
+def test_the_loader_is_commissioned_in_cst_with_its_supervision_read_back() -> None:
+    """The drive in the controller's mode (CSV here), the loader in its own (CST, 10), both confirmed by 0x6061; the
+    loader's PDOs from the DBC, its supervision read back and its units from its own EDS (30 kN·m rated)."""
+    codec = make_codec(LOADER_STATION)
+    connection = connect(LOADER_STATION, codec, load_preset("realistic"))
+    try:
+        rig = Rig(LOADER_STATION, codec, connection.bus, connection.emulator.pump if connection.emulator else None)
+        records = rig.commission(MODE_CSV)
+    finally:
+        connection.close()
+    loader, drive = records["loader"], records["drive"]
+    assert (drive.mode, drive.mode_display) == (9, 9) and (loader.mode, loader.mode_display) == (10, 10)
+    assert loader.ok and [(p.pdo, p.message, p.ok) for p in loader.pdos] == [
+        ("RPDO1", "LOADER_RPDO1", True), ("TPDO1", "LOADER_TPDO1", True)]
+    assert loader.supervision == {"heartbeat_0x1017_ms": 100, "consumer_0x1016.1": 127 << 16 | 50,
+                                  "rpdo_deadline_ms": 10, "reaction_0x6007": 3}
+    assert rig.supervision_confirmed
+    assert rig.loader is not None and rig.loader.scaling.rated_torque_nm == 30_000.0
+
+
+def test_a_constant_load_through_the_loader_moves_the_plant_as_the_emulator_s_load_input_does(tmp_path: Path) -> None:
+    """The same campaign on `emulated` (the emulator applies the model) and on `emulated-loader` (the bench commands
+    the loader): the same pressure difference holding the load, the same angle; the loader measures what it was
+    asked for within its per-mille resolution (30 N·m); two loader runs are identical bit for bit."""
+    campaign = _campaign(tmp_path)
+    direct = run_campaign(campaign, load_station("emulated"), tmp_path / "direct")["runs"][0]
+    loaded = [run_campaign(campaign, LOADER_STATION, tmp_path / side)["runs"][0] for side in "ab"]
+    assert direct["outcome"] == loaded[0]["outcome"] == "pass"
+    a, b = (tmp_path / side / loaded[0]["dir"] / "signals.csv" for side in "ab")
+    assert a.read_bytes() == b.read_bytes()
+    via_loader, via_input = read_signals(a), read_signals(tmp_path / "direct" / direct["dir"] / "signals.csv")
+    assert LOAD_MEASURED_COLUMN in via_loader and LOAD_MEASURED_COLUMN not in via_input
+    via_loader, via_input = ({name: values[signals["phase"] == 2][-200:] for name, values in signals.items()}
+                             for signals in (via_loader, via_input))  # the test's last 0.2 s: held at 5°
+    assert np.all(via_loader[LOAD_COLUMN] == LOAD_NM)
+    assert via_loader[LOAD_MEASURED_COLUMN] == pytest.approx(LOAD_NM, abs=30.0)
+    dp_loader = np.mean(via_loader["p1_bar"] - via_loader["p2_bar"])
+    dp_input = np.mean(via_input["p1_bar"] - via_input["p2_bar"])
+    assert dp_input == pytest.approx(LOAD_NM / 2.5e-3 / 1e5 + 4.0, abs=4.0)  # 20 bar for the load, the seals' share on top
+    assert dp_loader == pytest.approx(dp_input, abs=0.3)
+    assert np.mean(via_loader["angle_deg"]) == pytest.approx(np.mean(via_input["angle_deg"]), abs=0.02)
+    whole = read_signals(a)
+    enabled = np.flatnonzero(whole["drive_state"] == 4)[0]  # the loader is enabled with the drive
+    assert np.all(np.nan_to_num(whole[LOAD_MEASURED_COLUMN][:enabled]) == 0.0)
+    assert whole[LOAD_MEASURED_COLUMN][-1] == 0.0  # and its torque is gone after the stop
+    meta = json.loads((a.parent / "meta.json").read_text())
+    assert meta["loader_final_state"] == "SWITCH_ON_DISABLED" and meta["drive_final_state"] == "SWITCH_ON_DISABLED"
+    assert meta["load_peak_torque_nm"] == LOAD_NM and meta["load_peak_measured_nm"] == pytest.approx(LOAD_NM, abs=30.0)
+
+
+def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
+    """The loader's RPDO deadline (0x1400 sub 5, 10 ms) fires when the bench stops commanding it: EMCY 0x8250 from
+    node 5, which trips the bench, and the configured reaction (quick stop) takes its torque away."""
+    codec = make_codec(LOADER_STATION)
+    connection = connect(LOADER_STATION, codec, load_preset("realistic"))
+    emulator = connection.emulator
+    assert emulator is not None and emulator.loader is not None
+    try:
+        rig = Rig(LOADER_STATION, codec, connection.bus, emulator.pump)
+        rig.commission(MODE_CSV)
+        assert rig.loader is not None
+        loader = LoaderRun(rig.loader, ConstantLoad(LOAD_NM))
+        rig.start_nodes(0.0)
+        loader.enable()
+        period = LOADER_STATION.period_s
+        for tick in range(400):  # the drive stays disabled (its commands keep its own supervision quiet)
+            now = tick * period
+            rig.cycle(now, 0.0)
+            rig.drive.command(now)
+            if tick < 300:
+                loader.send(now, 0.0)
+            if tick == 299:
+                assert rig.loader.state(now) is State.OPERATION_ENABLED and emulator.loader.torque_nm == pytest.approx(LOAD_NM, abs=30.0)
+                assert rig.trip is None
+        assert rig.trip is not None and rig.trip[0] == "emcy" and "node 5: 0x8250" in rig.trip[1]
+        assert emulator.loader.state is State.SWITCH_ON_DISABLED and emulator.loader.torque_nm == 0.0
+        assert [t[1] for t in emulator.loader.transitions[-2:]] == ["QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
+        assert rig.loader.status(400 * period).torque_nm == 0.0
+        assert rig.loader.goal is Goal.ENABLED  # the bench did not stop it: the loader's own supervision did
+    finally:
+        connection.close()
+
+
+def test_a_loader_whose_supervision_is_not_read_back_is_refused(tmp_path: Path) -> None:
+    """0x1016.1 cleared by a station write and no RPDO deadline: commissioning refuses to enable the loader."""
+    unsupervised = dataclasses.replace(LOADER_STATION.devices["loader"], sdo={"0x1016.1": 0},
+                                       supervision=Supervision(heartbeat_consumer_ms=50, rpdo_timeout_ms=0))
+    station = dataclasses.replace(LOADER_STATION, devices={**LOADER_STATION.devices, "loader": unsupervised})
+    run = run_campaign(_campaign(tmp_path, duration_s=0.5), station, tmp_path / "out")["runs"][0]
+    assert run["outcome"] == "error"
+    assert "loader (node 5): no communication-loss supervision read back" in run["error"]
+
+
+def test_a_rig_station_with_a_loader_takes_a_loaded_campaign_and_one_without_is_refused_by_name() -> None:
+    solas = load_campaign("solas")
+    rig = load_station("rig-can0")
+    with pytest.raises(BenchError, match=r"no load simulator in station rig-can0"):
+        refuse_unloaded(solas, rig)
+    refuse_unloaded(solas, dataclasses.replace(rig, devices={**rig.devices, "loader": default_loader()}))
+
+
+def test_station_checks_of_the_loader() -> None:
+    with pytest.raises(ValueError, match="role loader: the load simulator is a cia402 drive in mode cst"):
+        DeviceConfig(profile="cia402", dbc_node="LOADER", node_id=5, eds="generic_cia402_loader", role="loader")
+    second = dataclasses.replace(default_loader(), node_id=6)
+    with pytest.raises(ValueError, match="at most one load simulator"):
+        StationConfig(devices={**default_devices(), "loader": default_loader(), "loader2": second})
+    with pytest.raises(ValueError, match="only it has dbc_node LOADER"):
+        StationConfig(devices={**default_devices(), "loader": dataclasses.replace(default_loader(), role="drive", mode="csv")})
+
+
+def test_solas_on_the_loader_station_passes_with_the_times_of_the_emulated_one(tmp_path: Path) -> None:
+    """The shipped main_35p_30s unchanged but for a gear that starts at 35° (3 s hold): pass on both stations, the same
+    times within 1 %; only the loader station puts LOADER frames on the bus (the default one never sends 0x205)."""
+    preset = tmp_path / "from35.yaml"
+    preset.write_text("base: realistic\ninitial_angle_deg: 35.0\n")
+    solas = load_campaign("solas")
+    test = solas.tests[0]
+    test = dataclasses.replace(test, reference=dataclasses.replace(test.reference, at_s=3.0), duration_s=12.0)
+    campaign = dataclasses.replace(solas, tests=(test,), presets=(str(preset),))
+    runs = {name: run_campaign(campaign, load_station(name), tmp_path / name)["runs"][0]
+            for name in ("emulated", "emulated-loader")}
+    assert all(run["outcome"] == "pass" for run in runs.values())
+    for metric, rel in (("time_35_30_s", 0.01), ("hard_over_s", 0.01), ("manoeuvre_energy_j", 0.02)):
+        assert runs["emulated-loader"]["metrics"][metric] == pytest.approx(runs["emulated"]["metrics"][metric], rel=rel)
+    # the relief is never reached; the emulated station's peak is its start (the load acts there from the first period,
+    # on a braked drive), the loader's the manoeuvre (the enable phase waits until it applies the load)
+    assert all(run["metrics"]["relief_use_pct"] < 100.0 for run in runs.values())
+    sent = {name: (tmp_path / name / run["dir"] / "can.log").read_text() for name, run in runs.items()}
+    assert " 205#" in sent["emulated-loader"] and " 185#" in sent["emulated-loader"]
+    assert " 205#" not in sent["emulated"] and " 705#" not in sent["emulated"]
