@@ -21,6 +21,7 @@ import numpy as np
 
 from bench.compare import COLUMNS as METRIC_COLUMNS
 from bench.compare import CUT_SHORT_NOTE, cut_short_mark, left_out_note, manoeuvre_rows, partial_note
+from bench.loader import LOAD_MEASURED_COLUMN
 from bench.loop import LOAD_COLUMN, Phase
 from bench.metrics import MOVE_THRESHOLD_DEG
 from bench.recorder import read_signals
@@ -288,8 +289,9 @@ def _load_section(app: Any, path: Path, test: str, preset: str, traces: list[tup
 
 
 def load_figure(title: str, traces: list[tuple[str, dict[str, np.ndarray]]], relief_bar: float | None) -> Any:
-    """(a) rudder angle with its reference, (b) the load torque the model applied, (c) p1 (solid) and p2 (dashed)
-    under the relief setting's line, (d) motor power; one colour per controller, the legend in a row of its own."""
+    """(a) rudder angle with its reference, (b) the load torque the model applied (with a load simulator: commanded
+    solid, measured dashed), (c) p1 (solid) and p2 (dashed) under the relief setting's line, (d) motor power; one
+    colour per controller, the legend in a row of its own."""
     import pyqtgraph as pg
     from PySide6 import QtCore
 
@@ -321,6 +323,8 @@ def load_figure(title: str, traces: list[tuple[str, dict[str, np.ndarray]]], rel
         t, pen = signals["test_t_s"], pg.mkPen(colour, width=2)
         legend.addItem(angle.plot(t, signals["angle_deg"], pen=pen), controller)
         load.plot(t, signals[LOAD_COLUMN] * 1e-3, pen=pen)
+        if LOAD_MEASURED_COLUMN in signals:  # the load simulator's own measurement beside what it was asked for
+            load.plot(t, signals[LOAD_MEASURED_COLUMN] * 1e-3, pen=pg.mkPen(colour, width=2, style=dashed))
         pressure.plot(t, signals["p1_bar"], pen=pen)
         pressure.plot(t, signals["p2_bar"], pen=pg.mkPen(colour, width=2, style=dashed))
         power.plot(t, signals["power_w"] * 1e-3, pen=pen)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.config import CampaignConfig, StationConfig, load_campaign, load_station
+from bench.config import CampaignConfig, FaultExpectation, StationConfig, load_campaign, load_station
 from bench.errors import BenchError
 from bench.loader import LOAD_MEASURED_COLUMN, LoaderRun
 from bench.loop import LOAD_COLUMN
@@ -19,6 +19,7 @@ from bench.runner import refuse_unloaded, run_campaign
 from bench.station import connect, make_codec
 from drivers.cia402 import MODE_CSV, Goal, State
 from drivers.devices import DeviceConfig, Supervision, default_devices, default_loader
+from plant_emulator.faults import Fault
 from plant_emulator.loads import ConstantLoad
 from plant_emulator.params import load_preset
 
@@ -172,3 +173,18 @@ def test_solas_on_the_loader_station_passes_with_the_times_of_the_emulated_one(t
     sent = {name: (tmp_path / name / run["dir"] / "can.log").read_text() for name, run in runs.items()}
     assert " 205#" in sent["emulated-loader"] and " 185#" in sent["emulated-loader"]
     assert " 205#" not in sent["emulated"] and " 705#" not in sent["emulated"]
+
+
+def test_lost_loader_frames_trip_the_run_and_both_end_disabled(tmp_path: Path) -> None:
+    """LOADER_TPDO1 dropped for 6 periods mid-test: `stale_loader` after 3 (the OnSync limit), then the stop phase
+    disables drive and loader (quick stop, torque to zero through its lag, then disable)."""
+    campaign = _campaign(tmp_path, duration_s=1.0)
+    test = dataclasses.replace(campaign.tests[0], faults=(Fault(kind="drop", message="LOADER_TPDO1", at_s=0.5, duration_s=0.006),),
+                               expect=FaultExpectation(behaviour="trip", reason="stale_loader", within_periods=4))
+    run = run_campaign(dataclasses.replace(campaign, tests=(test,)), LOADER_STATION, tmp_path / "out")["runs"][0]
+    assert run["outcome"] == "pass" and run["trip"]["reason"] == "stale_loader", run["trip"]
+    assert "LOADER_TPDO1" in run["trip"]["detail"] and run["fault"]["detection_latency_periods"] == 3
+    meta = json.loads((tmp_path / "out" / run["dir"] / "meta.json").read_text())
+    assert meta["drive_final_state"] == meta["loader_final_state"] == "SWITCH_ON_DISABLED"
+    signals = read_signals(tmp_path / "out" / run["dir"] / "signals.csv")
+    assert signals[LOAD_MEASURED_COLUMN][-1] == 0.0
