@@ -21,7 +21,7 @@ from canopen.objectdictionary import SIGNED_TYPES, ODVariable
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.devices import EDS_DIR, DeviceConfig, default_devices, eds_path
+from drivers.devices import EDS_DIR, DeviceConfig, default_devices, default_loader, eds_path
 from plant_emulator.devices import (
     NMT_START,
     OPERATIONAL,
@@ -520,7 +520,7 @@ def _device_of(message: str) -> DeviceConfig:
     db = cantools.database.load_file(str(ROOT / "dbc" / "rudder_bench.dbc"))
     msg = db.get_message_by_name(message)
     nodes = set(msg.senders) | {r for s in msg.signals for r in s.receivers}
-    return next(d for d in default_devices().values() if d.dbc_node in nodes and d.eds)
+    return next(d for d in (*default_devices().values(), default_loader()) if d.dbc_node in nodes and d.eds)
 
 
 def test_every_dbc_pdo_maps_onto_the_shipped_eds_and_the_emulated_device_sends_what_the_dbc_decodes() -> None:
