@@ -86,17 +86,14 @@ class LoadSimulator:
                                                "TargetTorque": self.scaling.torque_permille(torque_nm)}, timestamp=now)
 
 
-def loader_scaling(device: DeviceConfig, record: Commissioned | None) -> DriveScaling:
-    """Units from what commissioning read back (0x60A9, 0x6076), else the station's or the EDS's."""
+def loader_scaling(devices: Mapping[str, DeviceConfig], records: Mapping[str, Commissioned]) -> DriveScaling:
+    """The loader's units from what commissioning read back (0x60A9, 0x6076), else the station's or its EDS's."""
+    name, device = next((name, device) for name, device in devices.items() if device.role == "loader")
     scaling = drive_scaling(device)
-    read = record.scaling if record is not None else None
+    read = records[name].scaling if name in records else None
     if read is not None and read.rpm_per_unit is not None and read.rated_torque_nm is not None:
         return DriveScaling(read.rpm_per_unit, read.rated_torque_nm, scaling.rated_current_a)
     return scaling
-
-
-def loader_record(devices: Mapping[str, DeviceConfig], records: Mapping[str, Commissioned]) -> Commissioned | None:
-    return next((records[name] for name, device in devices.items() if device.role == "loader" and name in records), None)
 
 
 class LoaderRun:

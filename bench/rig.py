@@ -25,7 +25,7 @@ import can
 
 from bench.config import StationConfig
 from bench.echo_clock import EchoClock
-from bench.loader import LoadSimulator, loader_record, loader_scaling
+from bench.loader import LoadSimulator, loader_scaling
 from bench.startup import (
     EmulatorInfo,
     commission_station,
@@ -97,15 +97,13 @@ class Rig:
         self.encoder = Encoder(self.inbox, on_sync_age, encoder_scaling(encoder))
         self.pressure = PressureSensor(self.inbox, on_sync_age, pressure_scaling(press), press.analog_channels)
         self.power_meter = PowerMeter(self.inbox, max(safety.power_meter_max_age_s, cyclic_age("PMETER_POWER")))
-        loader = station.loader  # the load simulator: only a station that lists it has its frames waited for and supervised
+        loader = station.loader  # the load simulator: supervised only on a station that lists it (its codec has its frames)
         self.loader = LoadSimulator(self.inbox, self.outbox, on_sync_age, drive_scaling(loader)) if loader else None
-        nodes = (*DEVICE_NODES, LOADER_NODE) if loader else DEVICE_NODES
         self._own_ids = codec.ids_sent_by(BENCH)
         self._on_sync_ids = frozenset(
-            spec.frame_id for spec in codec.messages
-            if spec.send_type == "OnSync" and BENCH in spec.receivers and set(spec.senders) & set(nodes)
+            spec.frame_id for spec in codec.messages if spec.send_type == "OnSync" and BENCH in spec.receivers
         )
-        self._heartbeats = {node: heartbeat_name(codec, node) for node in nodes}
+        self._heartbeats = {node: heartbeat_name(codec, node) for node in (*DEVICE_NODES, *((LOADER_NODE,) if loader else ()))}
         self._heartbeat_s = station.master.heartbeat_ms / 1000.0
         self._next_heartbeat = 0.0
         self._started_at = -1.0  # bench time of the last NMT start
@@ -345,8 +343,8 @@ class Rig:
         first_problem(self.commissioned)
         scalings = scalings_from(self.station, self.commissioned)
         self.drive.scaling, self.encoder.scaling, self.pressure.scaling = scalings.drive, scalings.encoder, scalings.pressure
-        if self.loader is not None and (loader := self.station.loader) is not None:
-            self.loader.scaling = loader_scaling(loader, loader_record(self.station.devices, self.commissioned))
+        if self.loader is not None:
+            self.loader.scaling = loader_scaling(self.station.devices, self.commissioned)
         self.supervision_confirmed = supervision_confirmed(self.commissioned)
         self.reset_link()
         return self.commissioned

@@ -14,6 +14,7 @@ import can
 
 from bench.config import StationConfig
 from dbc import dbc_path
+from drivers.devices import LOADER_NODE
 from drivers.protocol import Codec
 from drivers.transport import open_bus, open_in_process_pair
 from plant_emulator.emulator import Emulator
@@ -41,11 +42,12 @@ class Connection:
 
 
 def make_codec(station: StationConfig) -> Codec:
-    """The station's codec: its DBC (key ``dbc``), its node IDs, and everything the bench's drivers read.
+    """The station's codec: its DBC (key ``dbc``), its node IDs, its nodes, and everything the bench's drivers read.
 
     :raises ProtocolError: the DBC cannot be loaded or lacks a required message or signal (named, with the file).
     """
-    return Codec(dbc_path(station.dbc), node_ids=station.node_ids())
+    absent = () if station.loader is not None else (LOADER_NODE,)  # the optional load simulator's frames: not on this bus
+    return Codec(dbc_path(station.dbc), node_ids=station.node_ids(), absent_nodes=absent)
 
 
 def connect(station: StationConfig, codec: Codec, preset: Preset | None = None) -> Connection:

@@ -13,7 +13,7 @@ CANopen). The counter wraps at 2**length of its signal. ``tests/test_protocol.py
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal, NamedTuple
@@ -134,6 +134,8 @@ class Codec:
     :param required: messages and signals that must exist; a missing one raises :class:`ProtocolError`.
     :param node_ids: CANopen node IDs that differ from the DBC's ``NodeId`` attributes; the COB-IDs of
         that node's messages move with it (COB-ID = function code + node ID), as on a real CANopen bus.
+    :param absent_nodes: DBC nodes that are not on this bus (an optional one: the load simulator). A message sent
+        only by them, or received only by them, is left out, so their COB-IDs are free for the other nodes.
     :raises ProtocolError: when the DBC cannot be parsed or lacks a required message or signal.
     """
 
@@ -142,6 +144,7 @@ class Codec:
         dbc_path: Path | str = DBC_PATH,
         required: Mapping[str, Iterable[str]] = REQUIRED_SIGNALS,
         node_ids: Mapping[str, int] | None = None,
+        absent_nodes: Collection[str] = (),
     ) -> None:
         self.path = Path(dbc_path)
         try:
@@ -168,6 +171,8 @@ class Codec:
         self._by_name: dict[str, MessageSpec] = {}
         self._by_id: dict[int, MessageSpec] = {}
         for parsed in specs:
+            if absent_nodes and _absent(parsed, absent_nodes):
+                continue
             spec = _remap(parsed, dbc_node_ids, self.node_ids)
             if spec.frame_id in self._by_id:
                 raise ProtocolError(f"{self.path}: {spec.name} and {self._by_id[spec.frame_id].name} share 0x{spec.frame_id:X}")
@@ -314,6 +319,11 @@ def _remap(spec: MessageSpec, dbc_ids: Mapping[str, int], ids: Mapping[str, int]
         return spec
     owner = owners.pop()
     return dataclasses.replace(spec, frame_id=spec.frame_id - dbc_ids[owner] + ids[owner])
+
+
+def _absent(spec: MessageSpec, absent: Collection[str]) -> bool:
+    """Sent only by absent nodes, or addressed only to them: nobody on this bus sends or reads it."""
+    return set(spec.senders) <= set(absent) or (bool(spec.receivers) and set(spec.receivers) <= set(absent))
 
 
 def sync_counter(msg: can.Message) -> int | None:

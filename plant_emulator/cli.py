@@ -9,7 +9,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from drivers.devices import default_devices, default_loader
+from drivers.devices import LOADER_NODE, default_devices, default_loader
 from drivers.errors import DeviceError
 from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator") -> int:
             if device_name is None:
                 raise ValueError(f"--node-id {node}={node_id}: no device has dbc_node {node}")
             devices[device_name] = replace(devices[device_name], node_id=node_id)
-        codec = Codec(node_ids={d.dbc_node: d.node_id for d in devices.values()})
+        codec = Codec(node_ids={d.dbc_node: d.node_id for d in devices.values()},
+                      absent_nodes=() if args.loader else (LOADER_NODE,))
         options = {"port": args.port} if args.port is not None else {}
         config = BusConfig(args.interface, args.channel or default_channel(args.interface), args.bitrate, options)
         bus = open_bus(config)

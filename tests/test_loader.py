@@ -151,6 +151,10 @@ def test_station_checks_of_the_loader() -> None:
         StationConfig(devices={**default_devices(), "loader": default_loader(), "loader2": second})
     with pytest.raises(ValueError, match="only it has dbc_node LOADER"):
         StationConfig(devices={**default_devices(), "loader": dataclasses.replace(default_loader(), role="drive", mode="csv")})
+    # without a loader its frames are not on the station's bus: the drive may take node 5 (the loader's in the DBC)
+    devices = default_devices()
+    codec = make_codec(StationConfig(devices={**devices, "drive": dataclasses.replace(devices["drive"], node_id=5)}))
+    assert codec.spec("DRIVE_RPDO1").frame_id == 0x205 and "LOADER_RPDO1" not in {spec.name for spec in codec.messages}
 
 
 def test_solas_on_the_loader_station_passes_with_the_times_of_the_emulated_one(tmp_path: Path) -> None:

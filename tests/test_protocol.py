@@ -59,6 +59,8 @@ def test_canopen_attributes_name_the_standard_objects(codec: Codec) -> None:
         "DRIVE_TPDO3": ("TPDO3", [("DcLinkVoltage", 0x6079, 0, 32)]),
         "ENCODER_TPDO1": ("TPDO1", [("Position", 0x6004, 0, 32)]),
         "PRESS_TPDO1": ("TPDO1", [("Pressure1", 0x9130, 1, 32), ("Pressure2", 0x9130, 2, 32)]),
+        "LOADER_RPDO1": ("RPDO1", [("Controlword", 0x6040, 0, 16), ("TargetTorque", 0x6071, 0, 16)]),
+        "LOADER_TPDO1": ("TPDO1", [("Statusword", 0x6041, 0, 16), ("TorqueActual", 0x6077, 0, 16), ("VelocityActual", 0x606C, 0, 32)]),
     }
     for name, (pdo, signals) in expected.items():
         spec, message = codec.spec(name), codec.database.get_message_by_name(name)
@@ -244,7 +246,11 @@ def test_a_dbc_without_a_required_message_or_signal_is_refused(tmp_path: Path) -
 
 
 def test_node_ids_move_their_cob_ids() -> None:
-    codec = Codec(node_ids={"DRIVE": 5, "ENCODER": 7, "BENCH": 100})
+    """On a bus without the optional load simulator (node 5 in the DBC) the drive may take node 5: its frames are left out."""
+    with pytest.raises(ProtocolError, match=r"EMCY_LOADER and EMCY_DRIVE share 0x85"):  # the loader is in the DBC
+        Codec(node_ids={"DRIVE": 5})
+    codec = Codec(node_ids={"DRIVE": 5, "ENCODER": 7, "BENCH": 100}, absent_nodes=("LOADER",))
+    assert not {"LOADER_RPDO1", "LOADER_TPDO1", "EMCY_LOADER", "HEARTBEAT_5"} & {spec.name for spec in codec.messages}
     assert codec.spec("DRIVE_RPDO1").frame_id == 0x205  # sent by the bench, but the drive's RPDO: moves with the drive
     assert codec.spec("DRIVE_TPDO1").frame_id == 0x185
     assert codec.spec("EMCY_DRIVE").frame_id == 0x085
