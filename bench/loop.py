@@ -302,7 +302,9 @@ class ControlLoop:
             self._record(now, Phase.ENABLE, Setpoint(meas.angle_deg), Command(), flags, overrun, meas)
             if self._last_state is State.OPERATION_ENABLED and (self.loader is None or self.loader.enabled(now)):
                 return
-        raise _Tripped(Trip("enable_timeout", f"drive still {self._state_name()} after {self.config.enable_timeout_s} s", self._now(), self._tick))
+        waiting = (f"drive still {self._state_name()}" if self._last_state is not State.OPERATION_ENABLED
+                   else "load simulator not enabled or not yet applying its torque")
+        raise _Tripped(Trip("enable_timeout", f"{waiting} after {self.config.enable_timeout_s} s", self._now(), self._tick))
 
     def _test(self) -> None:
         self._t_run0 = self._now()
