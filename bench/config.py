@@ -15,7 +15,7 @@ from bench.montecarlo import MonteCarloSpec
 from bench.ship_schema import AutopilotSpec, WaveSpec, ZigZagSpec
 from dbc import dbc_path
 from drivers.bindings import check_quantities, station_bindings
-from drivers.devices import DeviceConfig, MasterConfig, SyncConfig, default_devices
+from drivers.devices import DeviceConfig, MasterConfig, SyncConfig, default_devices, loader_of
 from drivers.errors import ProtocolError
 from drivers.protocol import Codec
 from drivers.transport import BusConfig
@@ -145,6 +145,7 @@ class StationConfig:
             if nodes.count(device.dbc_node) > 1:
                 raise ValueError(f"devices.{name}.dbc_node: {device.dbc_node} is served by two devices")
         check_quantities(self.devices)
+        loader_of(self.devices)  # at most one load simulator, on its DBC node
 
     @property
     def dbc_files(self) -> tuple[str, ...]:
@@ -154,6 +155,11 @@ class StationConfig:
     def drive(self) -> tuple[str, DeviceConfig]:
         """The steering drive (the one cia402 device with role drive, checked above): its name and description."""
         return next((n, d) for n, d in self.devices.items() if d.profile == "cia402" and d.role == "drive")
+
+    @property
+    def loader(self) -> DeviceConfig | None:
+        """The load simulator on the rudder stock (a cia402 device with ``role: loader``), if the station has one."""
+        return loader_of(self.devices)
 
     def node_ids(self) -> dict[str, int]:
         """DBC node -> CANopen node ID, for the codec (COB-IDs move with node IDs)."""

@@ -25,6 +25,7 @@ import can
 
 from bench.config import StationConfig
 from bench.echo_clock import EchoClock
+from bench.loader import LoadSimulator
 from bench.startup import (
     EmulatorInfo,
     commission_station,
@@ -102,6 +103,9 @@ class Rig:
                                 drive.node_id)
         self.bindings: dict[str, Binding] = {}
         self.sensors = self._sensors({})
+        loader = station.loader  # the load simulator: supervised only on a station that lists it (its codec has its frames)
+        self.loader = (LoadSimulator(self.inbox, self.outbox, on_sync_age, drive_scaling(loader, base_dir=station.base_dir))
+                       if loader else None)
         self._own_ids = codec.ids_sent_by(BENCH)
         self._on_sync_ids = frozenset(
             spec.frame_id for spec in codec.messages if spec.send_type == "OnSync" and BENCH in spec.receivers
@@ -305,6 +309,8 @@ class Rig:
                 return False
         try:
             self.read(now)
+            if self.loader is not None:
+                self.loader.status(now)
         except StaleDataError:
             return False
         return True
@@ -356,6 +362,9 @@ class Rig:
         assert isinstance(drive, DriveScaling)
         self.drive.scaling = drive
         self.sensors = self._sensors(scalings)
+        if self.loader is not None:
+            loader = next(name for name, device in self.station.devices.items() if device is self.station.loader)
+            self.loader.scaling = scalings[loader]  # type: ignore[assignment]  # a cia402 device: a DriveScaling
         self.supervision_confirmed = supervision_confirmed(self.commissioned)
         self.reset_link()
         return self.commissioned

@@ -14,6 +14,7 @@ import can
 
 from bench.config import StationConfig
 from dbc import dbc_path
+from drivers.devices import LOADER_NODE
 from drivers.protocol import Codec
 from drivers.transport import open_bus, open_in_process_pair
 from plant_emulator.emulator import Emulator
@@ -41,12 +42,13 @@ class Connection:
 
 
 def make_codec(station: StationConfig) -> Codec:
-    """The station's codec: its DBC files (key ``dbc``, merged), its node IDs, and everything the bench itself needs
-    (what its sensors read is checked by the station's bindings, :mod:`drivers.bindings`).
+    """The station's codec: its DBC files (key ``dbc``, merged), its node IDs, its nodes, and everything the bench
+    itself needs (what its sensors read is checked by the station's bindings, :mod:`drivers.bindings`).
 
     :raises ProtocolError: a DBC cannot be loaded, two share a message, or one lacks a required message or signal.
     """
-    return Codec([dbc_path(name) for name in station.dbc_files], node_ids=station.node_ids())
+    absent = () if station.loader is not None else (LOADER_NODE,)  # the optional load simulator's frames: not on this bus
+    return Codec([dbc_path(name) for name in station.dbc_files], node_ids=station.node_ids(), absent_nodes=absent)
 
 
 def connect(station: StationConfig, codec: Codec, preset: Preset | None = None) -> Connection:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from dbc import DBC_PATH
-from drivers.devices import DeviceConfig, default_devices
+from drivers.devices import LOADER_NODE, DeviceConfig, default_devices, default_loader
 from drivers.errors import DeviceError
 from drivers.protocol import Codec
 from drivers.transport import BusConfig, open_bus
@@ -40,6 +40,9 @@ def build_parser(prog: str = "plant-emulator") -> argparse.ArgumentParser:
                         help="realtime: busy-poll the bus for the lowest answer latency (uses a whole core)")
     parser.add_argument("--node-id", action="append", default=[], metavar="NODE=ID",
                         help="CANopen node ID of a DBC node, e.g. DRIVE=5")
+    parser.add_argument("--loader", action="store_true",
+                        help="also serve a load simulator (CiA-402 torque drive, node 5, generic_cia402_loader), for a "
+                             "station with role: loader")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     parser.add_argument("--state-file", type=Path, default=None, help="write the final drive state as JSON here on exit")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
@@ -85,12 +88,16 @@ def main(argv: list[str] | None = None, prog: str = "plant-emulator", station: S
         else:
             devices, dbc_files = dict(station.devices), station.dbc_files
             base_dir, simulator_id = station.base_dir, station.simulator_node_id
+        if args.loader:
+            devices["loader"] = default_loader()
         for node, node_id in (_parse_node_id(item) for item in args.node_id):
             device_name = next((n for n, d in devices.items() if d.dbc_node == node), None)
             if device_name is None:
                 raise ValueError(f"--node-id {node}={node_id}: no device has dbc_node {node}")
             devices[device_name] = replace(devices[device_name], node_id=node_id)
-        codec = Codec(dbc_files, node_ids={d.dbc_node: d.node_id for d in devices.values() if d.node_id})
+        loaded = any(device.role == "loader" for device in devices.values())
+        codec = Codec(dbc_files, node_ids={d.dbc_node: d.node_id for d in devices.values() if d.node_id},
+                      absent_nodes=() if loaded else (LOADER_NODE,))
         options = {"port": args.port} if args.port is not None else {}
         config = BusConfig(args.interface, args.channel or default_channel(args.interface), args.bitrate, options)
         bus = open_bus(config)
