@@ -140,12 +140,12 @@ class StationConfig:
             if device.node_id in owners:
                 raise ValueError(f"devices.{name}: node ID {device.node_id} is taken by {owners[device.node_id]}")
             owners[device.node_id] = f"devices.{name}"
+        loader_of(self.devices)  # at most one load simulator, on its DBC node (before the general rule: it says more)
         nodes = [device.dbc_node for device in self.devices.values()]
         for name, device in self.devices.items():
             if nodes.count(device.dbc_node) > 1:
                 raise ValueError(f"devices.{name}.dbc_node: {device.dbc_node} is served by two devices")
         check_quantities(self.devices)
-        loader_of(self.devices)  # at most one load simulator, on its DBC node
 
     @property
     def dbc_files(self) -> tuple[str, ...]:

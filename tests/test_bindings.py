@@ -203,7 +203,8 @@ def test_bad_bindings_are_one_line_errors_naming_file_and_key(tmp_path: Path) ->
 
 def test_a_station_names_one_steering_drive(tmp_path: Path) -> None:
     path = tmp_path / "s.yaml"
-    path.write_text("devices:\n  drive: {profile: cia402, dbc_node: DRIVE, node_id: 1, eds: generic_cia402, role: loader}\n")
+    path.write_text("devices:\n  loader: {profile: cia402, dbc_node: LOADER, node_id: 5, eds: generic_cia402_loader, "
+                    "role: loader, mode: cst}\n")  # a load simulator is no steering drive
     assert "key devices: the bench needs exactly one cia402 device with role drive (found none)" in _error(path)
 
 
