@@ -109,6 +109,15 @@ class Goal(enum.Enum):
     QUICK_STOP = enum.auto()  # decelerate, then disabled
 
 
+def master_controlword(state: State | None, goal: Goal, reset_phase: bool) -> tuple[int, bool]:
+    """The controlword a master sends this period toward ``goal`` from the drive's ``state`` (None: not heard yet),
+    and the fault-reset phase for the next period (a fault reset needs a rising edge: it alternates while faulted)."""
+    if state is None:
+        return (CW_DISABLE_VOLTAGE if goal is not Goal.QUICK_STOP else CW_QUICK_STOP), reset_phase
+    reset_phase = not reset_phase if state is State.FAULT else False
+    return next_controlword(state, goal, reset_phase), reset_phase
+
+
 def next_controlword(state: State, goal: Goal, fault_reset_phase: bool = False) -> int:
     """The controlword that moves a drive in ``state`` one step toward ``goal``.
 

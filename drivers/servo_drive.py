@@ -112,11 +112,7 @@ class ServoDrive:
         comes up never sees a stale set-point.
         """
         state = self.state(now)
-        if state is None:
-            controlword = cia402.CW_DISABLE_VOLTAGE if self.goal is not Goal.QUICK_STOP else cia402.CW_QUICK_STOP
-        else:
-            self._reset_phase = not self._reset_phase if state is State.FAULT else False
-            controlword = cia402.next_controlword(state, self.goal, self._reset_phase)
+        controlword, self._reset_phase = cia402.master_controlword(state, self.goal, self._reset_phase)
         if not (self.goal is Goal.ENABLED and state is State.OPERATION_ENABLED):
             velocity_rpm = torque_nm = 0.0
         return self.outbox.send(

@@ -15,12 +15,13 @@ from drivers import cia402
 from drivers.cia402 import Command, State
 from drivers.devices import DeviceConfig
 from drivers.scaling import DriveScaling, drive_scaling
-from plant_emulator.devices import NMT_RESET_NODE, OPERATIONAL, EmulatedDevice
+from plant_emulator.devices import EmulatedDevice
 from plant_emulator.nodes import (
     INT16_MAX,
     REACTION_DISABLE_VOLTAGE,
     REACTION_FAULT,
     REACTION_QUICK_STOP,
+    _DeviceModel,
     _reader,
 )
 from plant_emulator.params import LoaderParams
@@ -31,7 +32,7 @@ DEG_S_PER_RPM: Final = 6.0
 SETTLED_SHARE: Final = 1e-3
 
 
-class LoaderModel:
+class LoaderModel(_DeviceModel):
     """The loader's CiA-402 state machine and torque actuator; ``torque_nm`` is what it applies to the stock now.
 
     Signs: positive torque opposes positive rudder motion (the plant's load torque); its velocity is the stock's,
@@ -47,10 +48,6 @@ class LoaderModel:
         self.transitions: list[tuple[float, str]] = []
         self.reboot()
 
-    @property
-    def operational(self) -> bool:
-        return self.device.state == OPERATIONAL
-
     def reboot(self) -> None:
         """Application reset (power-on, NMT reset node): disabled, no torque, scaling from its objects."""
         self.state = State.SWITCH_ON_DISABLED
@@ -59,10 +56,6 @@ class LoaderModel:
         self._previous_controlword = 0
         self.scaling: DriveScaling = drive_scaling(self.config, read=_reader(self.device))
         self.refresh()
-
-    def on_nmt(self, command: int) -> None:
-        if command == NMT_RESET_NODE:
-            self.reboot()
 
     def refresh(self) -> None:
         """After SDO traffic: 0x6061 follows 0x6060 at once."""
