@@ -201,7 +201,7 @@ def _emulate(rest: list[str]) -> int:
     from plant_emulator.cli import ServedStation
     from plant_emulator.cli import main as emulator_main
 
-    chooser = argparse.ArgumentParser(add_help=False)
+    chooser = _OneLineParser(prog="bench emulate", add_help=False)
     chooser.add_argument("--station", default=None)
     known, rest = chooser.parse_known_args(rest)
     if known.station is None:
