@@ -346,6 +346,10 @@ def canopen_link(bus: can.BusABC, pump: Callable[[], object] | None = None,
 class _NamedSdoClient(SdoClient):
     """canopen's SDO client whose aborts and time-outs name device, node and object."""
 
+    #: canopen's 0.3 s (and one retry) missed answers of an emulator process on a loaded host in CI; 1 s is what
+    #: common CANopen masters wait, and a device that answers waits for nothing longer
+    RESPONSE_TIMEOUT = 1.0
+
     def __init__(self, rx_cobid: int, tx_cobid: int, od: ObjectDictionary, label: str) -> None:
         super().__init__(rx_cobid, tx_cobid, od)  # type: ignore[no-untyped-call]  # canopen leaves it unannotated
         self.label = label
