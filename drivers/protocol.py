@@ -286,8 +286,7 @@ class Codec:
             expected = e2e_crc(spec.data_id, data[:-1])
             if data[-1] != expected:
                 raise FrameRejected(spec.name, "crc", f"got 0x{data[-1]:02X}, expected 0x{expected:02X}")
-        values = self._decoders[spec.frame_id](data)
-        return Decoded(spec, values, int(values[COUNTER]) if spec.counter_modulo else None, msg.timestamp)
+        return self._decoders[spec.frame_id](data, msg.timestamp)
 
 
 def _load_dbc(path: Path) -> cantools.database.Database:
@@ -375,7 +374,7 @@ def has_nmt(codec: Codec, node: str) -> bool:
 
 Encoder = Callable[[Mapping[str, float], int | None], bytes]
 """A generated ``encode(values, counter) -> payload``."""
-Decoder = Callable[[bytes | bytearray], dict[str, float]]
+Decoder = Callable[[bytes | bytearray, float], Decoded]
 """A generated ``decode(word) -> values``."""
 
 
@@ -423,12 +422,13 @@ def _compile_encoder(spec: MessageSpec) -> Encoder:
 
 
 def _compile_decoder(spec: MessageSpec) -> Decoder:
-    """Generate ``decode(data) -> dict`` for one message (``data``: exactly its DLC bytes).
+    """Generate ``decode(data, timestamp) -> Decoded`` for one message (``data``: exactly its DLC bytes).
 
     The payload is read as one little-endian integer and, only if the message has big-endian
     signals, also as one big-endian integer; each signal is then a shift and a mask of one of them.
+    The result is built with ``tuple.__new__`` (the NamedTuple's own ``__new__`` is a Python call per frame).
     """
-    lines = ["def decode(data):"]
+    lines = ["def decode(data, timestamp):"]
     if any(not sig.big_endian for sig in spec.signals):
         lines.append("    le = int.from_bytes(data, 'little')")
     if any(sig.big_endian for sig in spec.signals):
@@ -446,8 +446,10 @@ def _compile_decoder(spec: MessageSpec) -> Decoder:
             items.append(f"{sig.name!r}: r{i} / {float(round(inverse))!r} + {sig.offset!r}")
         else:
             items.append(f"{sig.name!r}: r{i} * {sig.scale!r} + {sig.offset!r}")
-    lines.append(f"    return {{{', '.join(items)}}}")
-    namespace: dict[str, Any] = {}
+    lines.append(f"    values = {{{', '.join(items)}}}")
+    counter = f"int(values[{COUNTER!r}])" if spec.counter_modulo else "None"
+    lines.append(f"    return new(Decoded, (spec, values, {counter}, timestamp))")
+    namespace: dict[str, Any] = {"new": tuple.__new__, "Decoded": Decoded, "spec": spec}
     exec("\n".join(lines), namespace)  # noqa: S102 - source built above from the parsed DBC only
     decode: Decoder = namespace["decode"]
     return decode
