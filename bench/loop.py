@@ -205,8 +205,8 @@ class ControlLoop:
         self.config = rig.station.safety
         self.result = RunResult(ticks_expected=round(duration_s / self.period_s))
         window = max(1, round(self.config.plausibility_window_s / self.period_s))
-        self._plausibility: collections.deque[tuple[float, float]] = collections.deque(maxlen=window + 1)
-        self._motor_angle = 0.0  # integral of the reported motor speed, rad
+        self._plausibility: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=window + 1)
+        self._flow_angle = 0.0  # integral of the net pump flow (pump minus leakage) as rudder angle, rad
         self._plausibility_t: float | None = None  # bench time of the last plausibility check
         self._t_run0 = 0.0  # bench time at which the test phase began
         self._tick = 0
@@ -399,33 +399,38 @@ class ControlLoop:
             if trip is None and (problem := rig.heartbeat_problem(now, self.config.heartbeat_timeout_s)):
                 trip = Trip(f"heartbeat_{problem[0].lower()}", f"{problem[0]}: {problem[1]}", now, self._tick)
             if trip is None and require_enabled:
-                trip = self._check_plausibility(encoder.angle_deg, status.velocity_rpm, now)
+                trip = self._check_plausibility(encoder.angle_deg, status.velocity_rpm, pressure.p1_bar - pressure.p2_bar, now)
         meas = _measurement(now, readings)
         if trip is not None:
             self._record(now, Phase.RUN if require_enabled else Phase.ENABLE, Setpoint(encoder.angle_deg), Command(), Flag.TRIPPED, False, meas)
             raise _Tripped(trip)
         return meas, flags
 
-    def _check_plausibility(self, angle_deg: float, motor_rpm: float, now: float) -> Trip | None:
-        """The angle must move as the pump flow says (within compression and leakage): a stuck
-        encoder whose counter still runs is otherwise indistinguishable from a stuck rudder."""
+    def _check_plausibility(self, angle_deg: float, motor_rpm: float, load_bar: float, now: float) -> Trip | None:
+        """The angle must move as the pump flow says: a stuck encoder whose counter still runs is otherwise
+        indistinguishable from a stuck rudder. The flow that went into compressing the oil (C_h·Δp_L, a rudder
+        that has not broken away yet) and into leakage (C_t·p_L) is the gear's nameplate physics, not a mismatch
+        (plant_emulator/MODEL.md §1); what is left may differ by ``encoder_plausibility_deg``."""
         limit = self.config.encoder_plausibility_deg
         if limit <= 0:
             return None
+        gear = self.rig.station.gear
+        load_pa = load_bar * 1e5
         # over the bench time since the last check, not a nominal period: after a real-time stall the clock
         # starts afresh (bench time jumps with the wall clock) and the rudder moved for the whole gap
         dt = now - self._plausibility_t if self._plausibility_t is not None else self.period_s
         self._plausibility_t = now
-        self._motor_angle += motor_rpm * RPM_TO_RAD_S * dt
-        self._plausibility.append((angle_deg, self._motor_angle))
+        self._flow_angle += (gear.pump_m3_rad * motor_rpm * RPM_TO_RAD_S - gear.leakage_m3_s_pa * load_pa) * dt / gear.vane_displacement_m3_rad
+        self._plausibility.append((angle_deg, self._flow_angle, load_pa))
         if len(self._plausibility) < self._plausibility.maxlen:  # type: ignore[operator]
             return None
-        angle0, motor0 = self._plausibility[0]
-        expected = math.degrees(self.rig.station.gear.ratio * (self._motor_angle - motor0))
+        angle0, flow0, load0 = self._plausibility[0]
+        compressed = gear.capacitance_m3_pa * (load_pa - load0) / gear.vane_displacement_m3_rad
+        expected = math.degrees(self._flow_angle - flow0 - compressed)
         moved = angle_deg - angle0
         if abs(expected - moved) > limit:
-            return Trip("encoder_implausible", f"pump flow moved the rudder {expected:+.2f}° in "
-                        f"{self.config.plausibility_window_s:g} s, the encoder says {moved:+.2f}°", now, self._tick)
+            return Trip("encoder_implausible", f"pump flow moved the rudder {expected:+.2f}° in {self.config.plausibility_window_s:g} s "
+                        f"(after {math.degrees(compressed):+.2f}° into oil compression), the encoder says {moved:+.2f}°", now, self._tick)
         return None
 
     def _record_trip_row(self, now: float, in_test: bool, overrun: bool) -> None:

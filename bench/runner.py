@@ -252,6 +252,20 @@ def refuse_unloaded(campaign: CampaignConfig, station: StationConfig) -> None:
                          "only the in-process emulator applies a load model)")
 
 
+def emulated_nameplate(station: StationConfig, preset: Preset) -> StationConfig:
+    """The station with the nameplate of the gear it runs: on an in-process emulator that is the preset's pump, vane,
+    inertias, oil column (2·V0, βe), leakage, efficiency and relief (never its friction, which the controllers must
+    identify). The controllers' models and the plausibility check's oil compression then fit the gear under test."""
+    if station.emulator != "in_process":
+        return station
+    plant = preset.plant
+    gear = dataclasses.replace(station.gear, pump_displacement_m3_rev=plant.d_p, vane_displacement_m3_rad=plant.d_m,
+                               rudder_inertia_kg_m2=plant.j_m, motor_inertia_kg_m2=plant.j_t, oil_volume_m3=2 * plant.v0,
+                               bulk_modulus_pa=plant.beta_e, leakage_m3_s_pa=plant.c_ip + plant.c_im, pump_efficiency=plant.eta_hm,
+                               relief_pressure_pa=plant.p_relief)
+    return dataclasses.replace(station, gear=gear)
+
+
 def relief_bar(station: StationConfig, preset: Preset) -> float:
     """The relief setting the pressure metrics compare with: the emulator's preset, or the rig's nameplate."""
     return (station.gear.relief_pressure_pa if station.emulator == "none" else preset.plant.p_relief) / 1e5
@@ -365,6 +379,7 @@ def run_one(
     with the error record, after meta.json got the final outcome ``error``. A :class:`DeviceError`
     is fatal (the bus or a device is gone; the next run would fail the same way).
     """
+    station = emulated_nameplate(station, preset)
     try:
         return _run_one(campaign, station, connection, preset, test, spec, repeat, run_dir, out, stop, live, converter, progress)
     except Exception as error:  # one failed run becomes its error record; the campaign decides

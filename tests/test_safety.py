@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from bench import controllers
@@ -179,3 +180,31 @@ def test_controller_output_beyond_the_limits_is_clamped_and_counted(tmp_path: Pa
     signals = read_signals(tmp_path / "run" / "signals.csv")
     assert abs(signals["cmd_speed_rpm"]).max() <= 3000.0
     assert record.metrics["peak_power_w"] is not None
+
+
+def test_a_stuck_rudder_compressing_soft_oil_is_not_an_implausible_encoder(tmp_path: Path) -> None:
+    """Full pump flow into a rudder that has not broken away yet goes into compressing the oil: on soft oil (the
+    paper's 6 L at 200 MPa) and a 24 kN·m breakaway that is more than the check's 1° of pump flow within its 0.1 s
+    window, and the pressure rise accounts for it (the station's nameplate is the emulated gear's)."""
+    preset = tmp_path / "sticky.yaml"
+    preset.write_text("base: realistic\nplant: {beta_e: 2.0e+8, v0: 3.0e-3, tc: 18000.0, ts_pos: 24000.0, ts_neg: 24000.0}\n")
+    station = load_station(None)
+    step = CampaignTest("step", ReferenceSpec(type="step", amplitude_deg=5.0, at_s=0.1), duration_s=0.6)
+    campaign = CampaignConfig(name="stuck", tests=(step,), controllers=(PID,))
+    gear = load_preset(str(preset))
+    connection = connect(station, make_codec(station), gear)
+    try:
+        record = run_one(campaign, station, connection, gear, step, PID, 1, tmp_path / "run", tmp_path, StopRequest())
+    finally:
+        connection.close()
+    assert record.outcome == "pass", record.trip
+    from bench.recorder import read_signals
+
+    s = read_signals(tmp_path / "run" / "signals.csv")
+    run = s["test_t_s"] >= 0.0
+    flow_deg = np.degrees(np.cumsum(station.gear.ratio * s["motor_speed_rpm"][run] * 2 * math.pi / 60 * 1e-3))
+    moved = s["angle_deg"][run]
+    window = 100  # plausibility_window_s over the 1 ms period
+    assert max(abs((flow_deg[window:] - flow_deg[:-window]) - (moved[window:] - moved[:-window]))) > 1.05  # pump flow alone trips
+    assert record.metrics["dead_zone_s"] > 0.1  # type: ignore[operator]
+    assert max(s["p1_bar"] - s["p2_bar"]) * 1e5 * 2.5e-3 > 15000.0  # the pressure built toward the breakaway (measured 18.5 kN·m)
