@@ -235,7 +235,7 @@ def execute_run(campaign: CampaignConfig, station: StationConfig, run: PlannedRu
     own = not isinstance(via, Connection)
     connection = via if isinstance(via, Connection) else connect(station, via or make_codec(station), run.preset)
     try:
-        return run_one(campaign, station, connection, run.preset, run.test, run.spec, run.repeat,
+        return run_one(campaign, emulated_nameplate(station, run.preset), connection, run.preset, run.test, run.spec, run.repeat,
                        run.run_dir(out, campaign.repeats), out, stop, live, converter, progress)
     finally:
         if own:
@@ -255,7 +255,8 @@ def refuse_unloaded(campaign: CampaignConfig, station: StationConfig) -> None:
 def emulated_nameplate(station: StationConfig, preset: Preset) -> StationConfig:
     """The station with the nameplate of the gear it runs: on an in-process emulator that is the preset's pump, vane,
     inertias, oil column (2·V0, βe), leakage, efficiency and relief (never its friction, which the controllers must
-    identify). The controllers' models and the plausibility check's oil compression then fit the gear under test."""
+    identify). The controllers' models and the plausibility check's oil compression then fit the gear under test.
+    Campaign runs and metric-target twins use it; a replayed recording keeps the nameplate it was recorded with."""
     if station.emulator != "in_process":
         return station
     plant = preset.plant
@@ -379,7 +380,6 @@ def run_one(
     with the error record, after meta.json got the final outcome ``error``. A :class:`DeviceError`
     is fatal (the bus or a device is gone; the next run would fail the same way).
     """
-    station = emulated_nameplate(station, preset)
     try:
         return _run_one(campaign, station, connection, preset, test, spec, repeat, run_dir, out, stop, live, converter, progress)
     except Exception as error:  # one failed run becomes its error record; the campaign decides

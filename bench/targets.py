@@ -38,7 +38,8 @@ from bench.errors import BenchError
 from drivers.yamlconfig import ConfigError, LocatedDict, build, load_yaml, ranged
 from plant_emulator.params import Preset, SensorParams, load_preset
 
-#: Residual of a target whose metric is not defined in a run (the rudder never moved, a safety trip): ten scales off.
+#: Residual of a target whose metric is not defined in a run (the rudder never moved, a safety trip): ten scales off,
+#: and for a trip up to ten more the earlier it came, so the optimiser sees which way keeps a run inside the envelope.
 UNDEFINED_RESIDUAL = 10.0
 
 
@@ -136,14 +137,17 @@ class TargetObjective:
 
     def traces(self, u: Sequence[float] | np.ndarray) -> list[dict[str, Any]]:
         """Outcome and metrics of every targeted run at ``u``; a run cut short (a safety trip) defines no metric."""
+        from bench.runner import emulated_nameplate  # as calibrate.twin_run imports the runner: when running
+
         preset, campaign = self.apply(u)
         tests = {t.name: t for t in campaign.tests}
         specs = {c.name: c for c in campaign.controllers}
         traces = []
         for test, controller in self.runs:
-            record, _ = twin_run(campaign, self.station, preset, tests[test], specs[controller], f"{test} / {controller}")
+            record, _ = twin_run(campaign, emulated_nameplate(self.station, preset), preset, tests[test], specs[controller], f"{test} / {controller}")
+            survived = min(1.0, (record.trip.get("test_time_s") or 0.0) / tests[test].duration_s) if record.trip else 1.0
             traces.append({"outcome": record.outcome, "trip": record.trip.get("reason") if record.trip else None,
-                           "metrics": {} if record.cut_short else record.metrics})
+                           "survived": survived, "metrics": {} if record.cut_short else record.metrics})
         return traces
 
     def achieved(self, traces: Sequence[dict[str, Any]]) -> list[float | None]:
@@ -152,9 +156,11 @@ class TargetObjective:
 
     def residuals(self, traces: Sequence[dict[str, Any]]) -> np.ndarray:
         values = []
+        survived = {run: trace.get("survived", 1.0) for run, trace in zip(self.runs, traces, strict=True)}
         for target, value in zip(self.targets, self.achieved(traces), strict=True):
             defined = value is not None and math.isfinite(value)
-            values.append(target.weight * ((value - target.value) / target.unit if defined else UNDEFINED_RESIDUAL))  # type: ignore[operator]
+            missing = UNDEFINED_RESIDUAL * (2.0 - survived[(target.test, target.controller)])
+            values.append(target.weight * ((value - target.value) / target.unit if defined else missing))  # type: ignore[operator]
         return np.array(values)
 
     def __call__(self, u: np.ndarray) -> np.ndarray:

@@ -175,3 +175,21 @@ def test_targets_need_a_campaign_and_its_controllers(args: list[str], expected: 
     code = main(["calibrate", "--targets", str(targets), "--preset", "realistic", *args, "--out", str(tmp_path / "x.yaml")])
     err = capsys.readouterr().err
     assert code == 2 and expected in err and err.count("\n") == 1, err
+
+
+def test_a_tripped_target_run_costs_more_the_earlier_it_tripped(step_campaign: Path) -> None:
+    """A run that trips defines no metric; its targets cost ten scales plus up to ten more by how early it tripped,
+    so the optimiser sees the way back into the safety envelope (a constant penalty left the first paper fit flat)."""
+    from bench.targets import UNDEFINED_RESIDUAL, MetricTarget, TargetObjective
+
+    campaign = load_campaign(str(step_campaign))
+    station = load_station("emulated")
+    touchy = dataclasses.replace(station, trace="none", safety=dataclasses.replace(station.safety, encoder_plausibility_deg=0.02))
+    target = MetricTarget(test="step", controller="pid", metric="dead_zone_s", value=0.02, scale=0.01)
+    objective = TargetObjective(campaign, touchy, load_preset("realistic"), (), (target,))
+    traces = objective.traces([])
+    assert traces[0]["trip"] == "encoder_implausible" and 0.05 < traces[0]["survived"] < 1.0  # tripped once it moved
+    residual = objective.residuals(traces)[0]
+    assert residual == pytest.approx(UNDEFINED_RESIDUAL * (2.0 - traces[0]["survived"]))
+    healthy = TargetObjective(campaign, dataclasses.replace(station, trace="none"), load_preset("realistic"), (), (target,))
+    assert abs(healthy([])[0]) < 1.0  # the same run inside the envelope meets the dead zone within a scale

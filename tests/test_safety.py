@@ -25,7 +25,7 @@ from bench.config import (
 from bench.controllers.base import Command, Setpoint
 from bench.controllers.pid import PidController, PidParams
 from bench.loop import StopRequest
-from bench.runner import RunRecord, run_one
+from bench.runner import RunRecord, emulated_nameplate, run_one
 from bench.safety import Flag, SafetyLayer
 from bench.station import connect, make_codec
 from drivers.cia402 import MODE_CST, MODE_CSV
@@ -188,10 +188,10 @@ def test_a_stuck_rudder_compressing_soft_oil_is_not_an_implausible_encoder(tmp_p
     window, and the pressure rise accounts for it (the station's nameplate is the emulated gear's)."""
     preset = tmp_path / "sticky.yaml"
     preset.write_text("base: realistic\nplant: {beta_e: 2.0e+8, v0: 3.0e-3, tc: 18000.0, ts_pos: 24000.0, ts_neg: 24000.0}\n")
-    station = load_station(None)
+    gear = load_preset(str(preset))
+    station = emulated_nameplate(load_station(None), gear)
     step = CampaignTest("step", ReferenceSpec(type="step", amplitude_deg=5.0, at_s=0.1), duration_s=0.6)
     campaign = CampaignConfig(name="stuck", tests=(step,), controllers=(PID,))
-    gear = load_preset(str(preset))
     connection = connect(station, make_codec(station), gear)
     try:
         record = run_one(campaign, station, connection, gear, step, PID, 1, tmp_path / "run", tmp_path, StopRequest())
