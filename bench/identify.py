@@ -111,13 +111,14 @@ def fit(points: list[SteadyPoint], ts: float, load: float, max_variation: float 
         notes.append("viscous term not identifiable (fit gave a negative value); set to 0")
     variance = residual / max(len(used) - a.shape[1], 1)
     covariance = variance * np.linalg.pinv(a.T @ a)
-    std_sigma2 = float(math.sqrt(covariance[1, 1])) if a.shape[1] > 1 else float("nan")
+    # a viscous term set to 0 has no standard deviation (a friction file holds finite numbers only)
+    std_sigma2 = {"sigma2": float(math.sqrt(covariance[1, 1]))} if a.shape[1] > 1 else {}
     return {
         "note": "; ".join(notes),
         "tc": float(coef[0]),
         "sigma2": float(coef[1]),
         "ws": float(ws),
-        "std": {"tc": float(math.sqrt(covariance[0, 0])), "sigma2": std_sigma2,
+        "std": {"tc": float(math.sqrt(covariance[0, 0])), **std_sigma2,
                 "ws_low": float(min(inside)), "ws_high": float(max(inside))},
         "residual_rms": float(math.sqrt(residual / len(used))),
         "points_used": len(used),

@@ -37,4 +37,20 @@ def test_shipped_friction_files_load() -> None:
 
     for name in ("identified-realistic", "identified-paper", "wrong-half"):
         load_friction(f"friction/{name}.yaml", CAMPAIGNS_DIR, "x")
-    assert load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper").load_torque < -500
+    # the fitted paper gear stick-slips below 5 °/s: its Tc comes from 4 steady points, within 15 % of the truth (3 kN·m)
+    assert load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper").tc == pytest.approx(3000.0, rel=0.15)
+
+
+def test_a_viscous_term_set_to_zero_writes_a_loadable_file(tmp_path: Path) -> None:
+    """Steady torque falling with speed (the paper gear's few steady points) gives a negative viscous fit: σ2 is set to 0,
+    and the file holds no standard deviation for it (NaN made the paper's friction file unloadable)."""
+    from bench.identify import SteadyPoint, fit
+
+    points = [SteadyPoint(sign * w, sign * (3000.0 - 2000.0 * w), 0.01, f"p{i}") for i, w in enumerate((0.1, 0.2, 0.3))
+              for sign in (1.0, -1.0)]
+    values = fit(points, ts=3500.0, load=0.0)
+    assert values["sigma2"] == 0.0 and "viscous term not identifiable" in values["note"]
+    assert "sigma2" not in values["std"]
+    path = tmp_path / "friction.yaml"
+    write_friction_file(path, {k: values[k] for k in ("tc", "ws", "sigma2", "std")} | {"ts": 3500.0, "sigma0": 1e7, "sigma1": 1e4}, "test")
+    assert load_friction(str(path), tmp_path, "x").sigma2 == 0.0

@@ -1,20 +1,29 @@
-# Tuned so that the uncompensated PID runs show what the paper's Figs. 7-9 show: a visible start
-# dead zone, stick-slip, flat tops at sine reversals and a longer dead zone for the negative step.
-# plant_emulator/MODEL.md §7 explains the knobs: softer oil (entrained air, long hoses), a drive set-point
-# slew limit, higher breakaway friction and a load bias that makes the negative step harder.
+# FITTED to the seed paper's PID numbers (bench/campaigns/targets/paper-pid.yaml, Figs. 7-9) by
+#   bench calibrate --targets bench/campaigns/targets/paper-pid.yaml --campaign paper
+#     --preset bench/campaigns/targets/paper-start.yaml
+#     --fit plant.beta_e,plant.ts_pos,plant.ts_neg,load_torque,plant.kp_speed,controller.pid.kp
+#     --bounds=plant.beta_e=3e7:3e8 --bounds=plant.ts_pos=3600:12000 --bounds=plant.ts_neg=3000:15000
+#     --bounds=load_torque=-3000:0 --bounds=plant.kp_speed=0.3:4 --bounds=controller.pid.kp=2:20 --jobs 2 --max-evals 8
+# (the start file says where its values come from). The values below are the optimiser's end point, rounded to
+# 3 digits; calibrate identifies βe (62.4 MPa) and calls the others "not identifiable" (sd > 50 %; T_L ends at its
+# bound): the residual is dominated by the sine's stick-slip span and peak power, which no key in the box produces.
+# Target by target see README "Calibration". The fitted PID (kp 10.1) is in bench/campaigns/paper.yaml.
+# Oil volume, Tc and the LuGre dynamics are the earlier look-alike's (plant_emulator/MODEL.md §7); the drive's soft
+# start is off (it capped every peak at 2-5 kW, the paper's are 7.6-16 kW).
 description: >-
-  Paper look-alike: soft oil (beta_e 200 MPa, 6 L circuit), drive soft-start 3000 rad/s²,
-  Ts/Tc = 4/3 kN·m, -1.5 kN·m load bias. Reproduces the trends of Figs. 7-9, not their seconds.
+  Paper twin, fitted to the seed paper's PID dead zones and peak powers: very soft oil (beta_e 62 MPa, 6 L circuit),
+  no drive soft start, speed loop kp 0.85, Ts+/Ts-/Tc = 5.62/5.94/3 kN·m, -3 kN·m load bias.
 plant:
-  beta_e: 2.0e+8
+  beta_e: 6.24e+7
   v0: 3.0e-3
-  accel_limit: 3000.0
+  accel_limit: 0.0
+  kp_speed: 0.852
   tc: 3000.0
-  ts_pos: 4000.0
-  ts_neg: 4000.0
+  ts_pos: 5620.0
+  ts_neg: 5940.0
   ws: 0.02
   sigma0: 1.5e+7
   sigma1: 2.74e+4
   sigma2: 1500.0
-load_torque: -1500.0
+load_torque: -3000.0
 step_s: 5.0e-5
