@@ -122,8 +122,12 @@ class IbacController:
             command, raw = self._speed_command(torque, w, p_l, e2, dt)
         else:
             raw = torque / self.k_torque
-            command = Command(torque_nm=max(-self.torque_limit, min(self.torque_limit, raw)))
-            limit = self.torque_limit
+            # in CST nothing else bounds the motor speed (measured: 8000 rpm on the soft paper gear, the low side
+            # cavitating): the torque that drives further falls to 0 over the last 10 % below the speed limit
+            motor = meas.motor_speed_rpm * RPM_TO_RAD_S
+            governor = max(0.0, min(1.0, (self.speed_limit - abs(motor)) / (0.1 * self.speed_limit)))
+            limit = self.torque_limit * (governor if raw * motor > 0 else 1.0)
+            command = Command(torque_nm=max(-limit, min(limit, raw)))
             self._saturated = 1 if raw > limit else -1 if raw < -limit else 0
         self.observer.update(w, e2, dt)
         if p.adapt:
