@@ -1,5 +1,5 @@
 # The start of the paper twin's fit (plant_emulator/presets/paper.yaml says the command). A first stage from the
-# earlier look-alike (soft oil 6 L, Tc 3 kN·m, LuGre as MODEL.md §7) with the soft start off (it capped every peak at
+# earlier look-alike (soft oil 6 L, Tc 3 kN·m, LuGre as plant_emulator/MODEL.md §7) with the soft start off (it capped every peak at
 # 2-5 kW; 16 kW needs full torque at ≥ 290 rad/s), kp_speed 2, βe 90 MPa, Ts± 5/6 kN·m, T_L −2.5 kN·m ended at
 # βe 53 MPa, Ts± 3.57/5.27 kN·m, T_L −4.9 kN·m, kp_speed 0.91, PID kp 9.05: a load bias above Ts+, an overhauling
 # gear that `bench identify` cannot identify (tc < 0). This start is that end point with the bias inside Ts+, and the
