@@ -236,7 +236,7 @@ def execute_run(campaign: CampaignConfig, station: StationConfig, run: PlannedRu
     own = not isinstance(via, Connection)
     connection = via if isinstance(via, Connection) else connect(station, via or make_codec(station), run.preset)
     try:
-        return run_one(campaign, station, connection, run.preset, run.test, run.spec, run.repeat,
+        return run_one(campaign, emulated_nameplate(station, run.preset), connection, run.preset, run.test, run.spec, run.repeat,
                        run.run_dir(out, campaign.repeats), out, stop, live, converter, progress)
     finally:
         if own:
@@ -251,6 +251,21 @@ def refuse_unloaded(campaign: CampaignConfig, station: StationConfig) -> None:
         raise BenchError(f"station {station.name}: test{'s' if len(needing) > 1 else ''} {', '.join(needing)} need a load on "
                          f"the rudder stock, and there is no load simulator in station {station.name} (emulator: "
                          f"{station.emulator}; add a cia402 device with role: loader, or run on the in-process emulator)")
+
+
+def emulated_nameplate(station: StationConfig, preset: Preset) -> StationConfig:
+    """The station with the nameplate of the gear it runs: on an in-process emulator that is the preset's pump, vane,
+    inertias, oil column (2·V0, βe), leakage, efficiency and relief (never its friction, which the controllers must
+    identify). The controllers' models and the plausibility check's oil compression then fit the gear under test.
+    Campaign runs and metric-target twins use it; a replayed recording keeps the nameplate it was recorded with."""
+    if station.emulator != "in_process":
+        return station
+    plant = preset.plant
+    gear = dataclasses.replace(station.gear, pump_displacement_m3_rev=plant.d_p, vane_displacement_m3_rad=plant.d_m,
+                               rudder_inertia_kg_m2=plant.j_m, motor_inertia_kg_m2=plant.j_t, oil_volume_m3=2 * plant.v0,
+                               bulk_modulus_pa=plant.beta_e, leakage_m3_s_pa=plant.c_ip + plant.c_im, pump_efficiency=plant.eta_hm,
+                               relief_pressure_pa=plant.p_relief)
+    return dataclasses.replace(station, gear=gear)
 
 
 def relief_bar(station: StationConfig, preset: Preset) -> float:
