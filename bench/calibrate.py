@@ -569,10 +569,12 @@ def calibrate(run_paths: Sequence[Path], base_name: str, fit_keys: Sequence[str]
     return report
 
 
-def _report(objective: Objective, result: dict[str, Any], base_name: str, out: Path) -> dict[str, Any]:
+def parameter_report(keys: Sequence[FitKey], result: dict[str, Any], evidence: str) -> dict[str, dict[str, Any]]:
+    """Per fitted key: value, base, bounds, sd and 95 % interval, whether at a bound, and whether ``evidence``
+    (``recordings``, ``targets``) could determine it; the recordings' and the targets' reports share it."""
     analysis = result["analysis"]
     parameters = {}
-    for j, key in enumerate(objective.keys):
+    for j, key in enumerate(keys):
         value, sd = float(result["x"][j]), float(analysis["sd"][j])
         reason = analysis["not_identifiable"].get(key.name)
         parameters[key.name] = {
@@ -581,8 +583,14 @@ def _report(objective: Objective, result: dict[str, Any], base_name: str, out: P
             "interval_95": [max(key.low, value - 1.96 * sd), min(key.high, value + 1.96 * sd)] if math.isfinite(sd) else None,
             "at_bound": bool(result["u"][j] < 1e-6 or result["u"][j] > 1 - 1e-6),
             "identifiable": reason is None,
-            "note": f"not identifiable from these recordings: {reason}" if reason else "",
+            "note": f"not identifiable from these {evidence}: {reason}" if reason else "",
         }
+    return parameters
+
+
+def _report(objective: Objective, result: dict[str, Any], base_name: str, out: Path) -> dict[str, Any]:
+    analysis = result["analysis"]
+    parameters = parameter_report(objective.keys, result, "recordings")
     correlation = analysis["correlation"]
     return {
         "preset": str(out), "base": base_name,

@@ -28,6 +28,7 @@ from bench.calibrate import (
     _write_json,
     _write_preset,
     fit,
+    parameter_report,
     parse_keys,
     twin_run,
     with_controller_values,
@@ -212,21 +213,12 @@ def calibrate_to_targets(targets_path: Path, campaign_name: str, base_name: str,
 
 def _report(objective: TargetObjective, result: dict[str, Any], targets_path: Path, base_name: str, out: Path) -> dict[str, Any]:
     analysis = result["analysis"]
-    parameters: dict[str, Any] = {}
+    parameters = parameter_report(objective.keys, result, "targets")
     controllers: dict[str, dict[str, float]] = {}
-    for j, key in enumerate(objective.keys):
-        value, sd = float(result["x"][j]), float(analysis["sd"][j])
-        reason = analysis["not_identifiable"].get(key.name)
-        parameters[key.name] = {
-            "value": value, "base": key.base, "bounds": [key.low, key.high], "scale": "log" if key.log else "linear",
-            "sd": sd if math.isfinite(sd) else None,
-            "at_bound": bool(result["u"][j] < 1e-6 or result["u"][j] > 1 - 1e-6),
-            "identifiable": reason is None,
-            "note": f"not identifiable from these targets: {reason}" if reason else "",
-        }
-        if key.name.startswith(CONTROLLER_PREFIX) and reason is None:
-            _, name, param = key.name.split(".")
-            controllers.setdefault(name, {})[param] = float(f"{value:.4g}")
+    for name, row in parameters.items():
+        if name.startswith(CONTROLLER_PREFIX) and row["identifiable"]:
+            _, controller, param = name.split(".")
+            controllers.setdefault(controller, {})[param] = float(f"{row['value']:.4g}")
     rows = []
     for target, before, after in zip(objective.targets, result["before"]["targets"], result["after"]["targets"], strict=True):
         rows.append({**dataclasses.asdict(target), "scale": target.unit, "before": before["achieved"], "achieved": after["achieved"],
