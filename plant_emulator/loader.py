@@ -18,10 +18,7 @@ from drivers.scaling import DriveScaling, drive_scaling
 from plant_emulator.devices import EmulatedDevice
 from plant_emulator.nodes import (
     INT16_MAX,
-    REACTION_DISABLE_VOLTAGE,
-    REACTION_FAULT,
-    REACTION_QUICK_STOP,
-    _DeviceModel,
+    _Cia402Model,
     _reader,
 )
 from plant_emulator.params import LoaderParams
@@ -32,7 +29,7 @@ DEG_S_PER_RPM: Final = 6.0
 SETTLED_SHARE: Final = 1e-3
 
 
-class LoaderModel(_DeviceModel):
+class LoaderModel(_Cia402Model):
     """The loader's CiA-402 state machine and torque actuator; ``torque_nm`` is what it applies to the stock now.
 
     Signs: positive torque opposes positive rudder motion (the plant's load torque); its velocity is the stock's,
@@ -73,15 +70,6 @@ class LoaderModel(_DeviceModel):
             self.device.clear_errors()
         self._set(cia402.transition(self.state, command), now)
 
-    def on_comm_loss(self, code: int, reaction: int, now: float) -> None:
-        """Its supervision fired (EMCY and 0x603F already done): torque to zero as 0x6007 says."""
-        if reaction == REACTION_FAULT and not self.state.faulted:
-            self._set(State.FAULT_REACTION_ACTIVE if self.state.power_enabled else State.FAULT, now)
-        elif reaction == REACTION_DISABLE_VOLTAGE:
-            self._set(State.SWITCH_ON_DISABLED, now)
-        elif reaction == REACTION_QUICK_STOP and self.state is State.OPERATION_ENABLED:
-            self._set(State.QUICK_STOP_ACTIVE, now)
-
     def step(self, dt: float, plant: Plant) -> float:
         """Advance the torque actuator over one plant step of ``dt`` (the stock's state at its start); the torque."""
         params = self.params
@@ -120,7 +108,3 @@ class LoaderModel(_DeviceModel):
         word = self.state.bits | 0x0010 | cia402.SW_REMOTE  # voltage enabled, remote
         return word | cia402.SW_INTERNAL_LIMIT if self.limited else word
 
-    def _set(self, state: State, now: float) -> None:
-        if state is not self.state:
-            self.transitions.append((now, state.name))
-            self.state = state

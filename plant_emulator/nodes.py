@@ -128,7 +128,33 @@ class _DeviceModel:
             self.reboot()
 
 
-class DriveModel(_DeviceModel):
+class _Cia402Model(_DeviceModel):
+    """What every emulated CiA-402 drive shares (the servo drive, the load simulator): its state, the transitions
+    it went through, and the reaction 0x6007 names when its communication-loss supervision fires."""
+
+    state: State
+    transitions: list[tuple[float, str]]
+
+    def on_comm_loss(self, code: int, reaction: int, now: float) -> None:
+        """The device's supervision fired (EMCY and 0x603F already done): react as 0x6007 says."""
+        if reaction == REACTION_FAULT:
+            self._enter_fault(now)
+        elif reaction == REACTION_DISABLE_VOLTAGE:
+            self._set(State.SWITCH_ON_DISABLED, now)
+        elif reaction == REACTION_QUICK_STOP and self.state is State.OPERATION_ENABLED:
+            self._set(State.QUICK_STOP_ACTIVE, now)
+
+    def _enter_fault(self, now: float) -> None:
+        if not self.state.faulted:
+            self._set(State.FAULT_REACTION_ACTIVE if self.state.power_enabled else State.FAULT, now)
+
+    def _set(self, state: State, now: float | None) -> None:
+        if state is not self.state:
+            self.transitions.append((now if now is not None else float("nan"), state.name))
+            self.state = state
+
+
+class DriveModel(_Cia402Model):
     """The servo drive's application: CiA-402 state machine, CSV/CST, fault and comm-loss reactions.
 
     It supervises nothing by itself: communication loss is what the device's 0x1016 / 0x1400 sub 5
@@ -184,19 +210,6 @@ class DriveModel(_DeviceModel):
             self.device.emcy(code)
             self._enter_fault(now)
 
-    def on_comm_loss(self, code: int, reaction: int, now: float) -> None:
-        """The device's supervision fired (EMCY and 0x603F already done): react as 0x6007 says."""
-        if reaction == REACTION_FAULT:
-            self._enter_fault(now)
-        elif reaction == REACTION_DISABLE_VOLTAGE:
-            self._set(State.SWITCH_ON_DISABLED, now)
-        elif reaction == REACTION_QUICK_STOP and self.state is State.OPERATION_ENABLED:
-            self._set(State.QUICK_STOP_ACTIVE, now)
-
-    def _enter_fault(self, now: float) -> None:
-        if not self.state.faulted:
-            self._set(State.FAULT_REACTION_ACTIVE if self.state.power_enabled else State.FAULT, now)
-
     def supervise(self, plant: Plant, now: float) -> None:
         """The self-timed transitions; then set the plant's drive inputs from state, mode and set-points."""
         slow = abs(plant.motor_speed_rpm) < STANDSTILL_RPM
@@ -231,11 +244,6 @@ class DriveModel(_DeviceModel):
     def refresh_mode(self) -> None:
         if "mode_display_stuck" not in self.quirks:
             self.device.set(0x6061, self.device.get(0x6060))
-
-    def _set(self, state: State, now: float | None) -> None:
-        if state is not self.state:
-            self.transitions.append((now if now is not None else float("nan"), state.name))
-            self.state = state
 
     def statusword(self, plant: Plant | None) -> int:
         word = self.state.bits | 0x0010 | cia402.SW_REMOTE  # voltage enabled, remote
