@@ -363,8 +363,9 @@ class Rig:
         self.drive.scaling = drive
         self.sensors = self._sensors(scalings)
         if self.loader is not None:
-            loader = next(name for name, device in self.station.devices.items() if device is self.station.loader)
-            self.loader.scaling = scalings[loader]  # type: ignore[assignment]  # a cia402 device: a DriveScaling
+            loader = scalings[next(name for name, device in self.station.devices.items() if device.role == "loader")]
+            assert isinstance(loader, DriveScaling)  # a cia402 device, as the drive
+            self.loader.scaling = loader
         self.supervision_confirmed = supervision_confirmed(self.commissioned)
         self.reset_link()
         return self.commissioned
