@@ -7,7 +7,7 @@ never sits on the control path; the thread's exception is re-raised at close.
 """
 from __future__ import annotations
 
-import copy
+import heapq
 import io
 import math
 import os
@@ -82,7 +82,7 @@ class TraceRecorder:
     """
 
     def __init__(self, directory: Path, fmt: str = "asc", channel: str = "can0", block_frames: int = 600,
-                 max_clamp_s: float = 1e-3) -> None:
+                 reorder_window_s: float = 0.0) -> None:
         self.channel = channel
         self.log_path = directory / "can.log"
         self.converted_path = directory / f"can.{fmt}" if fmt in ("asc", "blf") else None
@@ -91,24 +91,36 @@ class TraceRecorder:
         self._block = block_frames
         self.frames = 0
         self.started_epoch = time.time()  # the ASC header's date (frame times are bench time, from 0)
-        self.max_clamp_s = max_clamp_s
-        self.clamped = 0  # frames re-stamped to the previous frame's time (tiny inversions)
-        self.inversions = 0  # frames stamped more than max_clamp_s before the previous one: kept as stamped
-        self._last = -math.inf
+        self.reorder_window_s = reorder_window_s
+        self.reordered = 0  # frames written ahead of frames traced before them (their own stamps were earlier)
+        self.inversions = 0  # frames stamped before a frame already written: kept as stamped, out of order
+        self._window: list[tuple[float, int, str]] = []  # (stamp, trace order, candump line): a heap
+        self._traced = 0
+        self._newest = -math.inf
+        self._written = -math.inf
 
     def __call__(self, msg: can.Message) -> None:
-        # One time base (bench time); a frame received just before the SYNC the bench sent first (read in
-        # the next period) is a tiny inversion, traced at the SYNC's time. A larger one means two time
-        # bases were mixed: clamping it would re-stamp every later frame, so it is kept and counted.
-        if msg.timestamp < self._last:
-            if self._last - msg.timestamp <= self.max_clamp_s:
-                msg = copy.copy(msg)
-                msg.timestamp = self._last
-                self.clamped += 1
-            else:
+        # One time base (bench time), but not always traced in time order: in real time the bench hears of
+        # the SYNC after it sent the last period's late RPDO, and a frame received before a SYNC may be read
+        # after it. Frames wait up to reorder_window_s (a period or two) and are written in stamp order, so
+        # the trace is the bus order and every frame keeps its own stamp.
+        stamp = msg.timestamp
+        if stamp < self._newest:
+            self.reordered += 1
+        self._newest = max(self._newest, stamp)
+        heapq.heappush(self._window, (stamp, self._traced, candump_line(msg, self.channel)))
+        self._traced += 1
+        self._release(self._newest - self.reorder_window_s)
+
+    def _release(self, upto: float) -> None:
+        """Move every frame stamped at or before ``upto`` from the window to the block, in stamp order."""
+        window = self._window
+        while window and window[0][0] <= upto:
+            stamp, _, line = heapq.heappop(window)
+            if stamp < self._written:
                 self.inversions += 1
-        self._last = max(self._last, msg.timestamp)
-        self._lines.append(candump_line(msg, self.channel))
+            self._written = max(self._written, stamp)
+            self._lines.append(line)
         if len(self._lines) >= self._block:
             self.flush()
 
@@ -120,9 +132,10 @@ class TraceRecorder:
             self._lines.clear()
 
     def close(self) -> None:
-        """Flush and close ``can.log`` (the ASC/BLF is made by a :class:`TraceConverter`)."""
+        """Write the window, flush and close ``can.log`` (the ASC/BLF is made by a :class:`TraceConverter`)."""
         if self._file.closed:
             return
+        self._release(math.inf)
         self.flush()
         self._file.close()
 

@@ -28,6 +28,7 @@ from bench.echo_clock import EchoClock
 from bench.loader import LoadSimulator
 from bench.startup import (
     EmulatorInfo,
+    HeartbeatThread,
     commission_station,
     emulator_service,
     first_problem,
@@ -132,6 +133,7 @@ class Rig:
         self.trace_time = FrameTime(kernel_stamps=realtime and peer_pump is None)
         self._anchor_from: Callable[[], float | None] = lambda: None
         self._startup_frames: list[can.Message] = []  # traced at the first period (see _held)
+        self._startup_heartbeat: HeartbeatThread | None = None  # from commissioning's end to the first period
         self._startup_released = False
 
     # ---- one period ------------------------------------------------------------------------------
@@ -201,6 +203,7 @@ class Rig:
         ``wait_s`` bounds the wall time spent waiting for the OnSync frames (0 for in-process).
         """
         count = 0
+        self.stop_startup_heartbeat()
         if self.echo_clock is None and self.peer_pump is None:
             count += self._drain(now)  # what arrived after the last period's collection came before this SYNC
         if self.echo_clock is not None:
@@ -368,7 +371,16 @@ class Rig:
             self.loader.scaling = loader
         self.supervision_confirmed = supervision_confirmed(self.commissioned)
         self.reset_link()
+        if self.peer_pump is None:  # wall time runs on to the first period: the drives' consumers must go on hearing us
+            self._startup_heartbeat = HeartbeatThread(
+                lambda: self.send_heartbeat(0.0), self._heartbeat_s).start()
         return self.commissioned
+
+    def stop_startup_heartbeat(self) -> None:
+        """The loop sends the heartbeat from here on (its first period), or the run ended before it did."""
+        beating, self._startup_heartbeat = self._startup_heartbeat, None
+        if beating is not None:
+            beating.stop()
 
     def send_heartbeat(self, now: float) -> None:
         state = NMT_STATE_OPERATIONAL if self._started_at >= 0 else NMT_STATE_PRE_OPERATIONAL

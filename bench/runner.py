@@ -445,7 +445,7 @@ def _run_one(
     load_columns = ((LOAD_COLUMN, LOAD_MEASURED_COLUMN) if station.loader is not None and load is not None
                     else (LOAD_COLUMN,) if load_torque is not None else ())
     recorder = SignalRecorder(run_dir / "signals.csv", BASE_COLUMNS + internals + ship_columns + load_columns)
-    trace = TraceRecorder(run_dir, station.trace, station.bus.channel, max_clamp_s=station.period_s) if station.trace != "none" else None
+    trace = TraceRecorder(run_dir, station.trace, station.bus.channel, reorder_window_s=2 * station.period_s) if station.trace != "none" else None
     rig = Rig(station, connection.codec, connection.bus, connection.emulator.pump if connection.emulator else None, trace)
     loader = LoaderRun(rig.loader, load) if rig.loader is not None else None
     clock = _make_clock(station, connection)
@@ -488,6 +488,7 @@ def _run_one(
             _write_json(run_dir / "meta.json", meta)
         result = loop.run()
     finally:
+        rig.stop_startup_heartbeat()  # a run that ended before its first period
         if isinstance(clock, EchoClock):
             clock.stop()  # the kernel's SYNC ran through the safe stop; it ends with the run
         recorder.close()
@@ -518,7 +519,7 @@ def _run_one(
     if connection.emulator is not None and connection.emulator.injector is not None:
         meta["faults_injected"] = connection.emulator.injector.injected
     if trace is not None:
-        meta["trace"] = {"frames": trace.frames, "clamped": trace.clamped, "inversions": trace.inversions}
+        meta["trace"] = {"frames": trace.frames, "reordered": trace.reordered, "inversions": trace.inversions}
     if connection.emulator is not None and connection.emulator.load is not None:
         meta["load_peak_torque_nm"] = connection.emulator.load_peak_nm
     if loader is not None and loader.loaded:

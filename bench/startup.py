@@ -125,8 +125,12 @@ def check_interface(bus: BusSection) -> InterfaceCheck:
                           state, restart_ms)
 
 
-class _HeartbeatThread:
-    """The bench heartbeat while commissioning runs on an external bus (the loop sends it afterwards)."""
+class HeartbeatThread:
+    """The bench heartbeat from a thread while the loop does not send it: commissioning, then up to the first period.
+
+    A drive's heartbeat consumer (0x1016) watches the bench from its first heartbeat on; a pause longer than
+    its time between the last start-up beat and the loop's first one is a communication loss (EMCY 0x8130).
+    """
 
     def __init__(self, send: Callable[[], object], period_s: float) -> None:
         self._send, self._period_s = send, period_s
@@ -137,13 +141,21 @@ class _HeartbeatThread:
         while not self._stop.wait(self._period_s):
             self._send()
 
-    def __enter__(self) -> _HeartbeatThread:
+    def start(self) -> HeartbeatThread:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def stop(self) -> None:
+        """Stop and join; safe to call twice."""
         self._stop.set()
-        self._thread.join()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def __enter__(self) -> HeartbeatThread:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
 def commission_station(station: StationConfig, codec: Codec, bus: can.BusABC, controller_mode: int,
@@ -182,7 +194,7 @@ def commission_station(station: StationConfig, codec: Codec, bus: can.BusABC, co
     bus_order = BusOrder(bus)
     try:
         beat()
-        with _HeartbeatThread(beat, station.master.heartbeat_ms / 1000.0):
+        with HeartbeatThread(beat, station.master.heartbeat_ms / 1000.0):
             return run(trace=frames.append, lock=lock, bus_order=bus_order)
     finally:
         bus_order.close()

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 from pathlib import Path
 
 import can
@@ -41,6 +42,30 @@ def test_trace_round_trips_through_python_can_readers(tmp_path: Path) -> None:
         assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(m.arbitration_id, bytes(m.data)) for m in sent]
     assert convert_log(trace.log_path, tmp_path / "can.blf") == 50
     assert len(list(can.LogReader(str(tmp_path / "can.blf")))) == 50
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 400), st.integers(-3, 3)), min_size=1, max_size=60), st.integers(1, 5))
+def test_the_trace_is_written_in_stamp_order_within_its_window(tmp_path_factory, ticks: list[tuple[int, int]],
+                                                                 window_ms: int) -> None:
+    """Frames traced out of order by less than the window come out sorted by stamp (ties in trace order);
+    one older than a frame already written is kept as stamped and counted."""
+    tmp = tmp_path_factory.mktemp("order")
+    trace = TraceRecorder(tmp, "none", "vcan0", block_frames=4, reorder_window_s=window_ms * 1e-3)
+    traced = [can.Message(arbitration_id=i % 0x800, timestamp=max(t + jitter, 0) * 1e-3, is_extended_id=False)
+              for i, (t, jitter) in enumerate(sorted(ticks))]
+    for msg in traced:
+        trace(msg)
+    trace.close()
+    back = list(can.LogReader(str(trace.log_path)))
+    assert trace.frames == len(back) == len(traced)
+    assert sorted(m.arbitration_id for m in back) == sorted(m.arbitration_id for m in traced)
+    backwards = sum(b.timestamp < a.timestamp for a, b in itertools.pairwise(back))
+    assert backwards <= trace.inversions
+    if max(abs(jitter) for _, jitter in ticks) * 2 <= window_ms:  # every inversion is inside the window
+        expected = sorted(traced, key=lambda m: m.timestamp)  # a stable sort: ties keep the trace's order
+        assert trace.inversions == 0
+        assert [(m.arbitration_id, round(m.timestamp, 6)) for m in back] == [(m.arbitration_id, round(m.timestamp, 6)) for m in expected]
 
 
 def test_signals_survive_a_partial_last_line(tmp_path: Path) -> None:

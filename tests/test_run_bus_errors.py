@@ -4,6 +4,7 @@ from __future__ import annotations
 import itertools
 import json
 import queue
+import time
 from pathlib import Path
 from typing import Any
 
@@ -162,7 +163,7 @@ def test_lock_step_trace_is_on_bench_time_and_repeatable(tmp_path: Path) -> None
     for name in ("a", "b"):
         summary = run_campaign(campaign, load_station(None), tmp_path / name)
         meta = _metas(tmp_path / name, summary)["sine"]
-        assert meta["trace"]["inversions"] == 0 and meta["trace"]["clamped"] == 0
+        assert meta["trace"]["inversions"] == 0 and meta["trace"]["reordered"] == 0
         frames = _trace(tmp_path / name, summary["runs"][0]["dir"])
         stamps = [m.timestamp for m in frames]
         assert stamps == sorted(stamps) and stamps[-1] <= meta["sim_time_s"] + 2.0  # bench seconds, never epoch
@@ -187,10 +188,11 @@ def test_real_time_trace_over_udp_is_on_one_time_base(tmp_path: Path, udp_port: 
     stamps = [m.timestamp for m in frames]
     # bench seconds, not epoch (1.7e9): the boot-ups after the preset reset arrived before bench time 0
     assert min(stamps) > -1.0 and max(stamps) <= meta["wall_time_s"] + 1.0, (min(stamps), max(stamps))
-    # frames that arrived before a SYNC but were read after it (a late period) keep their own stamps: an
-    # inversion of at most about a period plus the lateness, never a jump between time bases
-    worst = max((earlier - later for earlier, later in itertools.pairwise(stamps) if later < earlier), default=0.0)
-    assert worst < 0.5 and meta["trace"]["inversions"] + meta["trace"]["clamped"] < len(frames) / 2, meta["trace"]
+    # frames that arrived before a SYNC but were read after it (a late period) keep their own stamps and are
+    # written in stamp order (the trace's reorder window); only one read later than the window is out of order
+    backwards = sum(later < earlier for earlier, later in itertools.pairwise(stamps))
+    assert meta["trace"]["reordered"] > 0, "udp frames read after the SYNC but stamped before it"
+    assert backwards <= meta["trace"]["inversions"] < len(frames) / 20, (backwards, meta["trace"])
     syncs = [m.timestamp for m in frames if m.arbitration_id == 0x080]
     assert syncs == sorted(syncs) and all(not m.is_rx for m in frames if m.arbitration_id == 0x080)
     received = [m.timestamp for m in frames if m.is_rx and m.timestamp > 0]
@@ -198,3 +200,32 @@ def test_real_time_trace_over_udp_is_on_one_time_base(tmp_path: Path, udp_port: 
     assert len(off_tick) > 0.75 * len(received), "received frames keep their own receive time, not the period's"
     sent = [m.timestamp for m in frames if not m.is_rx and m.arbitration_id == 0x201]
     assert sum(t not in set(syncs) for t in sent) > 0.9 * len(sent), "sent frames at the time they went out"
+
+
+def test_the_bench_heartbeat_goes_on_from_commissioning_to_the_first_period(tmp_path: Path, udp_port: int,
+                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """A host that stalls 0.4 s between commissioning and the loop (UML did, 240 ms) must not look like a lost
+    master to a drive whose heartbeat consumer waits 200 ms: the start-up heartbeat runs until the loop's own."""
+    from bench.rig import Rig
+
+    commission = Rig.commission
+
+    def slow_host(self: Rig, controller_mode: int) -> Any:
+        done = commission(self, controller_mode)
+        time.sleep(0.4)  # the stall
+        return done
+
+    monkeypatch.setattr(Rig, "commission", slow_host)
+    emulator = EmulatorProcess(udp_port, "--clock", "realtime")
+    try:
+        station = station_file(tmp_path, udp_port, clock="realtime", period_s=0.005, devices=devices_with_supervision(200, 200),
+                               safety="{stale_periods: 10, power_meter_max_age_s: 0.1, max_overruns: 1000}")
+        out = tmp_path / "out"
+        summary = run_campaign(load_campaign(str(_campaign(tmp_path, {"sine": ""}, duration_s=0.3))), load_station(str(station)), out)
+    finally:
+        emulator.stop()
+    meta = _metas(out, summary)["sine"]
+    assert meta["outcome"] == "pass", meta["trip"]
+    beats = [m.timestamp for m in _trace(out, summary["runs"][0]["dir"]) if m.arbitration_id == 0x77F]
+    gaps = [b - a for a, b in itertools.pairwise(beats)]
+    assert beats[0] < -0.4 and max(gaps) < 0.2, (beats[0], max(gaps))

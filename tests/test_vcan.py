@@ -362,9 +362,9 @@ def _realtime_run(tmp_path: Path, name: str, flood: bool) -> tuple[dict[str, Any
     campaign.write_text("name: rt\ntests:\n  - name: step\n    reference: {type: step, amplitude_deg: 2.0, at_s: 0.2}\n"
                         "    duration_s: 3.0\ncontrollers:\n  - {name: pid, type: pid, params: {kp: 8.0, ki: 4.0}}\n")
     emulator = EmulatorProcess(None, "--clock", "realtime", "--tick", EMULATOR_TICK_S, socketcan="vcan1")
-    # 200 frames/s: each one costs the bench a receive, ≈0.3 ms of UML's one CPU (at 500/s one run in three
-    # had 14 % late periods)
-    cangen = subprocess.Popen(["cangen", "vcan1", "-g", "5", "-I", "5A0", "-L", "8", "-D", "r"]) if flood else None
+    # 100 frames/s: each one wakes the bench (and cangen) on UML's one CPU, ≈0.3 ms there (at 500/s one run in
+    # three had 14 % late periods, at 200/s 20 % on a slow day)
+    cangen = subprocess.Popen(["cangen", "vcan1", "-g", "10", "-I", "5A0", "-L", "8", "-D", "r"]) if flood else None
     try:
         station = station_file(tmp_path, socketcan="vcan1", clock="realtime", period_s=REALTIME_PERIOD_S, safety=UML_SAFETY,
                                devices=UML_DEVICES)
@@ -390,10 +390,10 @@ def test_a_real_time_run_on_vcan_is_judged_on_overruns_and_reports_bus_load(tmp_
               f"in the test, lateness p99 {meta['lateness_p99_s'] * 1e3:.2f} ms, bus load {meta['bus']['load_pct']:.1f} %")
         assert meta["drive_final_state"] == "SWITCH_ON_DISABLED"
     assert quiet["rx"]["unknown_frames"] == 0
-    assert flooded["rx"]["unknown_frames"] > 400  # ≈200 frames/s of id 0x5A0 for ≈4 s
+    assert flooded["rx"]["unknown_frames"] > 200  # ≈100 frames/s of id 0x5A0 for ≈4 s
     assert emulator_state["rx"]["unknown_frames"] == 0  # its kernel filters kept the flood out
-    # 200 × 111-bit frames a second on 1 Mbit/s ≈ 2.2 % on top of the bench's own traffic
-    assert flooded["bus"]["load_pct"] > quiet["bus"]["load_pct"] + 1.5, (quiet["bus"], flooded["bus"])
+    # 100 × 111-bit frames a second on 1 Mbit/s ≈ 1.1 % on top of the bench's own traffic
+    assert flooded["bus"]["load_pct"] > quiet["bus"]["load_pct"] + 0.7, (quiet["bus"], flooded["bus"])
 
 
 def test_a_real_time_run_with_the_kernel_sync_ticks_on_its_echo(tmp_path: Path, vcan: str) -> None:
