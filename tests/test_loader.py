@@ -22,6 +22,7 @@ from drivers.devices import DeviceConfig, Supervision, default_devices, default_
 from plant_emulator.faults import Fault
 from plant_emulator.loads import ConstantLoad
 from plant_emulator.params import load_preset
+from tests.conftest import EmulatorProcess, station_file
 
 LOADER_STATION = load_station("emulated-loader")
 LOAD_NM = 5000.0
@@ -125,6 +126,51 @@ def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
         connection.close()
 
 
+def test_a_silent_bench_heartbeat_means_emcy_8130_from_the_loader_and_its_torque_to_zero() -> None:
+    """The loader's heartbeat consumer (0x1016.1, 50 ms of the bench's node 127): SYNC and loader commands go on but
+    the bench heartbeat stops. Node 5 sends EMCY 0x8130 50 ms after the last
+    beat and its reaction (quick stop) takes the torque away, though its RPDO deadline is still met."""
+    codec = make_codec(LOADER_STATION)
+    connection = connect(LOADER_STATION, codec, load_preset("realistic"))
+    emulator = connection.emulator
+    assert emulator is not None and emulator.loader is not None
+    try:
+        rig = Rig(LOADER_STATION, codec, connection.bus, emulator.pump)
+        rig.commission(MODE_CSV)
+        assert rig.loader is not None
+        loader = LoaderRun(rig.loader, ConstantLoad(LOAD_NM))
+        rig.start_nodes(0.0)
+        loader.enable()
+        period = LOADER_STATION.period_s
+        for tick in range(300):
+            now = tick * period
+            rig.cycle(now, 0.0)
+            loader.send(now, 0.0)
+        assert rig.loader.state(now) is State.OPERATION_ENABLED and rig.trip is None
+        silent_from = now
+        emcys: list[tuple[float, int]] = []
+        for tick in range(300, 400):  # the period without cycle(): SYNC and the loader's command, no heartbeat
+            now = tick * period
+            connection.bus.send(rig.sync.next_frame())
+            loader.send(now, 0.0)
+            emulator.pump()
+            while (msg := connection.bus.recv(0.0)) is not None:
+                rig.inbox.feed(msg, now)  # the loader's status stays fresh: it is not stale data that stops it
+                if msg.arbitration_id == 0x085 and msg.dlc == 8:
+                    emcys.append((now, int.from_bytes(msg.data[:2], "little")))
+            if emulator.loader.state is State.SWITCH_ON_DISABLED:
+                break  # the reaction's end (a bench that goes on commanding would enable it again: it is the master)
+        assert emcys and emcys[0][1] == 0x8130, emcys
+        heartbeat_s = LOADER_STATION.master.heartbeat_ms / 1000
+        last_beat = int(silent_from / heartbeat_s + 1e-9) * heartbeat_s  # the loop beats every 20 ms from 0
+        assert 0.050 - 1e-9 <= emcys[0][0] - last_beat <= 0.050 + 2 * period, (emcys[0], last_beat)
+        assert emulator.loader.state is State.SWITCH_ON_DISABLED and emulator.loader.torque_nm < 0.01 * LOAD_NM
+        (stop_at, stopping), (off_at, _) = emulator.loader.transitions[-2:]
+        assert stopping == "QUICK_STOP_ACTIVE" and off_at - stop_at < 0.05
+    finally:
+        connection.close()
+
+
 def test_a_loader_whose_supervision_is_not_read_back_is_refused(tmp_path: Path) -> None:
     """0x1016.1 cleared by a station write and no RPDO deadline: commissioning refuses to enable the loader."""
     unsupervised = dataclasses.replace(LOADER_STATION.devices["loader"], sdo={"0x1016.1": 0},
@@ -192,3 +238,22 @@ def test_lost_loader_frames_trip_the_run_and_both_end_disabled(tmp_path: Path) -
     assert meta["drive_final_state"] == meta["loader_final_state"] == "SWITCH_ON_DISABLED"
     signals = read_signals(tmp_path / "out" / run["dir"] / "signals.csv")
     assert signals[LOAD_MEASURED_COLUMN][-1] == 0.0
+
+
+def test_plant_emulator_with_loader_serves_the_loader_station_over_udp_as_in_process(tmp_path: Path, udp_port: int) -> None:
+    """``plant-emulator --loader`` (no station file) serves the load simulator on node 5: the loader station over
+    udp_multicast, lock-step, records byte for byte what it records with the emulator in process."""
+    shipped = (Path(__file__).parents[1] / "bench" / "stations" / "emulated-loader.yaml").read_text()
+    station = station_file(tmp_path, udp_port, clock="sync", devices="\n" + shipped[shipped.index("devices:") + len("devices:"):].strip("\n"))
+    campaign = _campaign(tmp_path, duration_s=0.6)
+    emulator = EmulatorProcess(udp_port, "--loader")
+    try:
+        assert "LOADER" in emulator.banner or "loader" in emulator.banner, emulator.banner
+        external = run_campaign(campaign, load_station(str(station)), tmp_path / "external")["runs"][0]
+    finally:
+        emulator.stop()
+    in_process = run_campaign(campaign, LOADER_STATION, tmp_path / "in_process")["runs"][0]
+    assert external["outcome"] == in_process["outcome"] == "pass", (external.get("trip"), in_process.get("trip"))
+    signals = [(tmp_path / side / run["dir"] / "signals.csv").read_bytes()
+               for side, run in (("external", external), ("in_process", in_process))]
+    assert signals[0] == signals[1]
