@@ -267,6 +267,9 @@ def _write_asc(source: Path, target: Path, shift: float) -> int:
     """
     count = 0
     channels: dict[str, int] = {}
+    # (channel, id, direction) -> the line's middle, or None for an error frame: a trace has a dozen ids
+    middles: dict[tuple[str, str, str], str | None] = {}
+    payloads: dict[str, str] = {}  # candump data -> the ASC's DLC and bytes
     with can.ASCWriter(str(target)) as writer, source.open(encoding="ascii") as lines:
         write = writer.file.write
         for line in lines:
@@ -274,29 +277,43 @@ def _write_asc(source: Path, target: Path, shift: float) -> int:
             if not fields:
                 continue
             count += 1
-            stamp, channel, frame = fields[0], fields[1], fields[2]
-            ident, _, data = frame.partition("#")
-            plain = (writer.header_written and len(fields) == 4 and data[:1] not in ("#", "R", "r")
-                     and not (len(ident) > 3 and int(ident, 16) & CAN_ERR_FLAG))
-            if not plain:
-                for msg in CanutilsLogReader(io.StringIO(line)):
-                    if msg.timestamp < 1e9:  # bench time, not already a date
-                        msg.timestamp += shift
-                    writer.on_message_received(msg)
-                continue
-            number = channels.get(channel)
-            if number is None:
-                number = channels[channel] = _asc_channel(channel, writer.channel)
-            when = float(stamp[1:-1])
-            if when < 1e9:
-                when += shift
-            if when >= writer.started:
-                when -= writer.started
-            arb = f"{int(ident, 16) & 0x1FFFFFFF:X}x" if len(ident) > 3 else f"{int(ident, 16):X}"
-            octets = bytes.fromhex(data)
-            direction = "Rx" if fields[3] in ("R", "r") else "Tx"
-            write(f"{when: 9.6f} {number}  {arb:<15} {direction:<4} d {len(octets):x} {octets.hex(' ').upper()}\n")
+            if writer.header_written and len(fields) == 4:
+                stamp, channel, frame, direction = fields
+                ident, _, data = frame.partition("#")
+                key = (channel, ident, direction)
+                middle = middles[key] if key in middles else middles.setdefault(key, _asc_middle(key, channels, writer.channel))
+                if middle is not None and data[:1] not in ("#", "R", "r"):
+                    when = float(stamp[1:-1])
+                    if when < 1e9:
+                        when += shift
+                    if when >= writer.started:
+                        when -= writer.started
+                    octets = payloads.get(data)
+                    if octets is None:
+                        octets = f"{len(data) >> 1:x} {bytes.fromhex(data).hex(' ').upper()}"
+                        if len(payloads) < 65536:  # commands and states repeat; measurements mostly do not
+                            payloads[data] = octets
+                    write(f"{when: 9.6f} {middle}{octets}\n")
+                    continue
+            # the header's frame, and error, remote and FD frames: python-can itself
+            for msg in CanutilsLogReader(io.StringIO(line)):
+                if msg.timestamp < 1e9:  # bench time, not already a date
+                    msg.timestamp += shift
+                writer.on_message_received(msg)
     return count
+
+
+def _asc_middle(key: tuple[str, str, str], channels: dict[str, int], default: int) -> str | None:
+    """What python-can's ASCWriter puts between the time and the DLC of a data frame; None for an error frame."""
+    channel, ident, direction = key
+    value = int(ident, 16)
+    if len(ident) > 3 and value & CAN_ERR_FLAG:
+        return None
+    number = channels.get(channel)
+    if number is None:
+        number = channels[channel] = _asc_channel(channel, default)
+    arb = f"{value & 0x1FFFFFFF:X}x" if len(ident) > 3 else f"{value:X}"
+    return f"{number}  {arb:<15} {'Rx' if direction in ('R', 'r') else 'Tx':<4} d "
 
 
 def _asc_channel(channel: str, default: int) -> int:

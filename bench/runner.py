@@ -241,6 +241,8 @@ def execute_run(campaign: CampaignConfig, station: StationConfig, run: PlannedRu
     finally:
         if own:
             connection.close()
+
+
 def refuse_unloaded(campaign: CampaignConfig, station: StationConfig) -> None:
     """A test with a ``load:`` needs something to apply it: the station's load simulator, or the in-process emulator.
 
