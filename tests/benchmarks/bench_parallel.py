@@ -1,13 +1,14 @@
 """Benchmark (not a test): a campaign serially, with ``--jobs 2`` and on a 2-worker Dask LocalCluster, in one run.
 
-    .venv/bin/python tests/benchmarks/bench_parallel.py [--campaign robustness]
+    .venv/bin/python tests/benchmarks/bench_parallel.py [--campaign robustness] [--rounds 3]
 
 Prints the wall time of each, the speed-ups (target ≥ 1.7× with 2 jobs on a 2-core machine), whether
 every run's signals.csv is byte-identical to the serial one, the cluster path's overhead per run
 (its wall time against the local pool's, over the runs) and the machine's load average before and after.
-First it measures the machine's own ceiling: one run of the campaign (its longest) alone in a process, then
-the same run in two processes at once; two cores that slow each other down (shared caches, memory, hyperthreads
-of one core, a host that does not give the VM two full cores) cap every parallel speed-up there.
+Each round first measures the machine's own ceiling: one run of the campaign (its longest) alone in a process,
+then the same run in two processes at once; two cores that slow each other down (shared caches, memory, a host
+that does not give the VM two full cores) cap every parallel speed-up there. The rounds are interleaved and the
+medians printed at the end: on a shared host the second core's share drifts over minutes.
 """
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
+import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -67,28 +70,35 @@ def same_signals(a: Path, b: Path) -> bool:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--campaign", default="robustness")
+    parser.add_argument("--rounds", type=int, default=3, help="serial, --jobs 2, cluster and ceiling, this many times over")
     args = parser.parse_args()
     from distributed import Client, LocalCluster
 
     print(f"load average before: {os.getloadavg()}", flush=True)
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        cap = ceiling(args.campaign, root / "ceiling")
-        serial = timed("serial", root / "serial", None, args.campaign)
-        jobs = timed("--jobs 2", root / "jobs", LocalPool(2), args.campaign)
         t0 = time.perf_counter()
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
                 Client(cluster) as client:
-            started = time.perf_counter() - t0
+            print(f"cluster start-up {time.perf_counter() - t0:.1f} s (not in its times)")
             client.run(lambda: __import__("bench.parallel"))  # the workers' imports, as a long-lived cluster has them
-            cluster_s = timed("cluster", root / "cluster", ClusterPool(cluster.scheduler_address), args.campaign)
-        runs = len(json.loads((root / "serial" / "summary.json").read_text())["runs"])
-        print(f"cluster start-up {started:.1f} s (not in its time)")
-        print(f"speed-up: --jobs 2 {serial / jobs:.2f}x, cluster {serial / cluster_s:.2f}x "
-              f"(machine ceiling {cap:.2f}x: --jobs 2 reaches {serial / jobs / cap:.0%} of it)")
-        print(f"cluster overhead per run vs --jobs 2: {(cluster_s - jobs) / runs * 1e3:+.0f} ms ({runs} runs, 2 at a time)")
-        print(f"signals.csv byte-identical to serial: --jobs 2 {same_signals(root / 'serial', root / 'jobs')}, "
-              f"cluster {same_signals(root / 'serial', root / 'cluster')}")
+            for k in range(args.rounds):  # interleaved: the host's share of the two cores drifts over minutes
+                here = root / f"round{k}"
+                print(f"round {k + 1} of {args.rounds}", flush=True)
+                cap = ceiling(args.campaign, here / "ceiling")
+                serial = timed("serial", here / "serial", None, args.campaign)
+                jobs = timed("--jobs 2", here / "jobs", LocalPool(2), args.campaign)
+                cluster_s = timed("cluster", here / "cluster", ClusterPool(cluster.scheduler_address), args.campaign)
+                runs = len(json.loads((here / "serial" / "summary.json").read_text())["runs"])
+                same = same_signals(here / "serial", here / "jobs") and same_signals(here / "serial", here / "cluster")
+                rows.append((cap, serial / jobs, serial / cluster_s, (cluster_s - jobs) / runs))
+                print(f"  speed-up --jobs 2 {serial / jobs:.2f}x, cluster {serial / cluster_s:.2f}x, ceiling {cap:.2f}x; "
+                      f"every signals.csv byte-identical to serial: {same}", flush=True)
+                shutil.rmtree(here)
+    cap, jobs_x, cluster_x, overhead = (statistics.median(column) for column in zip(*rows, strict=True))
+    print(f"median of {len(rows)} rounds: --jobs 2 {jobs_x:.2f}x, cluster {cluster_x:.2f}x, machine ceiling {cap:.2f}x "
+          f"(--jobs 2 reaches {jobs_x / cap:.0%} of it); cluster overhead per run vs --jobs 2 {overhead * 1e3:+.0f} ms")
     print(f"load average after: {os.getloadavg()}")
 
 
