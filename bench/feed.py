@@ -18,6 +18,7 @@ from typing import Any
 import can
 import numpy as np
 
+from bench.loader import LOAD_MEASURED_COLUMN
 from bench.loop import BASE_COLUMNS, DRIVE_STATES, LOAD_COLUMN, Phase, StopRequest, drive_state_code
 from bench.progress import RunLabel
 from bench.safety import Flag
@@ -26,9 +27,10 @@ from drivers.channel import Inbox
 from drivers.sensors import BenchUnits
 
 #: What a viewer plots, in this order (a subset of signals.csv's columns): every run's, then those only some runs have
-#: (the load model's torque, the ship's heading), NaN in the ring and flagged absent for a run without them.
+#: (the load model's torque and, with a load simulator, the torque it measured; the ship's heading), NaN in the ring
+#: and flagged absent for a run without them.
 BASE_VIEW = ("t_s", "ref_deg", "angle_deg", "error_deg", "motor_speed_rpm", "motor_torque_nm", "power_w", "p1_bar", "p2_bar")
-OPTIONAL_COLUMNS = (LOAD_COLUMN, "ship_heading_deg", "ship_heading_ref_deg")
+OPTIONAL_COLUMNS = (LOAD_COLUMN, LOAD_MEASURED_COLUMN, "ship_heading_deg", "ship_heading_ref_deg")
 COLUMNS = BASE_VIEW + OPTIONAL_COLUMNS
 _STATE, _FLAGS, _OVERRUN = (BASE_COLUMNS.index(n) for n in ("drive_state", "safety_flags", "overrun"))
 

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from bench.feed import OPTIONAL_COLUMNS, FeedReader, FeedSnapshot
+from bench.loader import LOAD_MEASURED_COLUMN
 from bench.loop import LOAD_COLUMN
 from bench.progress import RunLabel
 
@@ -33,13 +34,15 @@ PLOTS = (
     ("electrical power", "W", [("power_w", "#9467bd", "power")]),
     ("chamber pressures", "bar", [("p1_bar", "#17becf", "p1"), ("p2_bar", "#8c564b", "p2")]),
 )
-#: Plots of the feed's optional columns, shown only while the run has every column they draw.
+#: Plots of the feed's optional columns, shown while the run has the first column they draw (a load simulator's
+#: measured torque only beside the commanded one, dashed).
 OPTIONAL_PLOTS = (
-    ("load torque on the stock", "kN·m", [(LOAD_COLUMN, "#e377c2", "load")]),
+    ("load torque on the stock", "kN·m", [(LOAD_COLUMN, "#e377c2", "load"), (LOAD_MEASURED_COLUMN, "#7f7f7f", "measured")]),
     ("ship heading", "°", [("ship_heading_ref_deg", "#9e9e9e", "course"), ("ship_heading_deg", "#1f77b4", "heading")]),
 )
 #: A column's factor from the feed's unit to its plot's.
-SCALES = {LOAD_COLUMN: 1e-3}
+SCALES = {LOAD_COLUMN: 1e-3, LOAD_MEASURED_COLUMN: 1e-3}
+DASHED = frozenset({LOAD_MEASURED_COLUMN})
 
 
 def require_qt() -> None:
@@ -87,7 +90,8 @@ class LiveWindow:
             if len(series) > 1:
                 plot.addLegend(offset=(5, 5))
             for column, colour, legend in series:
-                self.curves[column] = plot.plot(pen=pg.mkPen(colour, width=2), name=legend)
+                style = QtCore.Qt.PenStyle.DashLine if column in DASHED else QtCore.Qt.PenStyle.SolidLine
+                self.curves[column] = plot.plot(pen=pg.mkPen(colour, width=2, style=style), name=legend)
         first = self.plots[PLOTS[0][0]]
         for row, (title, _, _) in enumerate(PLOTS):
             graphics.addItem(self.plots[title], row=row, col=0)
@@ -125,8 +129,8 @@ class LiveWindow:
         self.refresh()
 
     def _arrange(self, present: frozenset[str]) -> None:
-        """Show the optional plots whose columns the run has, below the others; the time axis labelled on the last."""
-        shown = tuple(title for title, _, series in OPTIONAL_PLOTS if all(column in present for column, _, _ in series))
+        """Show the optional plots whose first column the run has, below the others; the time axis labelled on the last."""
+        shown = tuple(title for title, _, series in OPTIONAL_PLOTS if series[0][0] in present)
         if shown == self.shown:
             return
         for title in self.shown:

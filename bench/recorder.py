@@ -105,6 +105,14 @@ class TraceRecorder:
         # after it. Frames wait up to reorder_window_s (a period or two) and are written in stamp order, so
         # the trace is the bus order and every frame keeps its own stamp.
         stamp = msg.timestamp
+        if not self.reorder_window_s:  # lock-step: bench time, in order by construction; straight to the block
+            if stamp < self._written:
+                self.inversions += 1
+            self._written = self._newest = max(self._written, stamp)
+            self._lines.append(candump_line(msg, self.channel))
+            if len(self._lines) >= self._block:
+                self.flush()
+            return
         if stamp < self._newest:
             self.reordered += 1
         self._newest = max(self._newest, stamp)

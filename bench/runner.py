@@ -447,7 +447,10 @@ def _run_one(
     load_columns = ((LOAD_COLUMN, LOAD_MEASURED_COLUMN) if station.loader is not None and load is not None
                     else (LOAD_COLUMN,) if load_torque is not None else ())
     recorder = SignalRecorder(run_dir / "signals.csv", BASE_COLUMNS + internals + ship_columns + load_columns)
-    trace = TraceRecorder(run_dir, station.trace, station.bus.channel, reorder_window_s=2 * station.period_s) if station.trace != "none" else None
+    # in real time frames are not traced in stamp order (a late RPDO, a frame read after the next SYNC): a window
+    trace = (TraceRecorder(run_dir, station.trace, station.bus.channel,
+                           reorder_window_s=2 * station.period_s if station.clock == "realtime" else 0.0)
+             if station.trace != "none" else None)
     rig = Rig(station, connection.codec, connection.bus, connection.emulator.pump if connection.emulator else None, trace)
     loader = LoaderRun(rig.loader, load) if rig.loader is not None else None
     clock = _make_clock(station, connection)

@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.feed import COLUMNS, OPTIONAL_COLUMNS, FeedReader, LiveFeed
+from bench.loader import LOAD_MEASURED_COLUMN
 from bench.loop import BASE_COLUMNS, LOAD_COLUMN, Phase, StopRequest, drive_state_code
 from bench.progress import RunLabel
 from drivers.cia402 import State
@@ -123,12 +124,17 @@ def test_load_torque_and_heading_plots_appear_only_for_runs_that_have_them(tmp_p
         app.processEvents()
         window.grab(tmp_path / "loaded.png")
         assert colour_pixels(tmp_path / "loaded.png", "#e377c2") > 300, "no load curve in the grab"
+        run(1, (*loaded, LOAD_MEASURED_COLUMN), [0.0, 25_200.0, 25_170.0])  # with a load simulator: what it measured
+        snap = window.refresh()
+        assert snap.present == {LOAD_COLUMN, LOAD_MEASURED_COLUMN} and window.shown == (OPTIONAL_PLOTS[0][0],)
+        assert set(window.curves[LOAD_MEASURED_COLUMN].yData) == {25.17}
+        assert window.curves[LOAD_MEASURED_COLUMN].opts["pen"].style() != window.curves[LOAD_COLUMN].opts["pen"].style()
         run(2, ship, [12.0, 10.0, 0.5])
         snap = window.refresh()
         assert snap.present == {"ship_heading_deg", "ship_heading_ref_deg"} and window.shown == (OPTIONAL_PLOTS[1][0],)
         assert load_plot not in window.graphics.ci.items and heading_plot in window.graphics.ci.items
         assert set(window.curves["ship_heading_deg"].yData) == {12.0} and set(window.curves["ship_heading_ref_deg"].yData) == {10.0}
-        assert np.isnan(snap.column(LOAD_COLUMN)).all()
+        assert np.isnan(snap.column(LOAD_COLUMN)).all() and np.isnan(snap.column(LOAD_MEASURED_COLUMN)).all()
         run(3, BASE_COLUMNS, [])
         assert window.refresh().present == frozenset() and window.shown == ()
         assert all(window.plots[title] not in window.graphics.ci.items for title, _, _ in OPTIONAL_PLOTS)

@@ -45,7 +45,7 @@ def test_trace_round_trips_through_python_can_readers(tmp_path: Path) -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 400), st.integers(-3, 3)), min_size=1, max_size=60), st.integers(1, 5))
+@given(st.lists(st.tuples(st.integers(0, 400), st.integers(-3, 3)), min_size=1, max_size=60), st.integers(0, 5))
 def test_the_trace_is_written_in_stamp_order_within_its_window(tmp_path_factory, ticks: list[tuple[int, int]],
                                                                  window_ms: int) -> None:
     """Frames traced out of order by less than the window come out sorted by stamp (ties in trace order);
