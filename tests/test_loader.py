@@ -2,8 +2,10 @@
 every period with the load model's torque, its torque reaching the plant; refused where a load cannot be applied."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +21,7 @@ from bench.runner import refuse_unloaded, run_campaign
 from bench.station import connect, make_codec
 from drivers.cia402 import MODE_CSV, Goal, State
 from drivers.devices import DeviceConfig, Supervision, default_devices, default_loader
+from plant_emulator.emulator import Emulator
 from plant_emulator.faults import Fault
 from plant_emulator.loads import ConstantLoad
 from plant_emulator.params import load_preset
@@ -93,9 +96,9 @@ def test_a_constant_load_through_the_loader_moves_the_plant_as_the_emulator_s_lo
     assert meta["load_peak_torque_nm"] == LOAD_NM and meta["load_peak_measured_nm"] == pytest.approx(LOAD_NM, abs=30.0)
 
 
-def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
-    """The loader's RPDO deadline (0x1400 sub 5, 10 ms) fires when the bench stops commanding it: EMCY 0x8250 from
-    node 5, which trips the bench, and the configured reaction (quick stop) takes its torque away."""
+@contextlib.contextmanager
+def _commissioned_loader() -> Iterator[tuple[Emulator, Rig, LoaderRun]]:
+    """The loader station in process, commissioned, nodes started, the loader asked to enable with a constant load."""
     codec = make_codec(LOADER_STATION)
     connection = connect(LOADER_STATION, codec, load_preset("realistic"))
     emulator = connection.emulator
@@ -107,6 +110,16 @@ def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
         loader = LoaderRun(rig.loader, ConstantLoad(LOAD_NM))
         rig.start_nodes(0.0)
         loader.enable()
+        yield emulator, rig, loader
+    finally:
+        connection.close()
+
+
+def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
+    """The loader's RPDO deadline (0x1400 sub 5, 10 ms) fires when the bench stops commanding it: EMCY 0x8250 from
+    node 5, which trips the bench, and the configured reaction (quick stop) takes its torque away."""
+    with _commissioned_loader() as (emulator, rig, loader):
+        assert rig.loader is not None and emulator.loader is not None
         period = LOADER_STATION.period_s
         for tick in range(400):  # the drive stays disabled (its commands keep its own supervision quiet)
             now = tick * period
@@ -122,25 +135,14 @@ def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
         assert [t[1] for t in emulator.loader.transitions[-2:]] == ["QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
         assert rig.loader.status(400 * period).torque_nm == 0.0
         assert rig.loader.goal is Goal.ENABLED  # the bench did not stop it: the loader's own supervision did
-    finally:
-        connection.close()
 
 
 def test_a_silent_bench_heartbeat_means_emcy_8130_from_the_loader_and_its_torque_to_zero() -> None:
     """The loader's heartbeat consumer (0x1016.1, 50 ms of the bench's node 127): SYNC and loader commands go on but
     the bench heartbeat stops. Node 5 sends EMCY 0x8130 50 ms after the last
     beat and its reaction (quick stop) takes the torque away, though its RPDO deadline is still met."""
-    codec = make_codec(LOADER_STATION)
-    connection = connect(LOADER_STATION, codec, load_preset("realistic"))
-    emulator = connection.emulator
-    assert emulator is not None and emulator.loader is not None
-    try:
-        rig = Rig(LOADER_STATION, codec, connection.bus, emulator.pump)
-        rig.commission(MODE_CSV)
-        assert rig.loader is not None
-        loader = LoaderRun(rig.loader, ConstantLoad(LOAD_NM))
-        rig.start_nodes(0.0)
-        loader.enable()
+    with _commissioned_loader() as (emulator, rig, loader):
+        assert rig.loader is not None and emulator.loader is not None
         period = LOADER_STATION.period_s
         for tick in range(300):
             now = tick * period
@@ -151,10 +153,10 @@ def test_a_silent_bench_heartbeat_means_emcy_8130_from_the_loader_and_its_torque
         emcys: list[tuple[float, int]] = []
         for tick in range(300, 400):  # the period without cycle(): SYNC and the loader's command, no heartbeat
             now = tick * period
-            connection.bus.send(rig.sync.next_frame())
+            rig.bus.send(rig.sync.next_frame())
             loader.send(now, 0.0)
             emulator.pump()
-            while (msg := connection.bus.recv(0.0)) is not None:
+            while (msg := rig.bus.recv(0.0)) is not None:
                 rig.inbox.feed(msg, now)  # the loader's status stays fresh: it is not stale data that stops it
                 if msg.arbitration_id == 0x085 and msg.dlc == 8:
                     emcys.append((now, int.from_bytes(msg.data[:2], "little")))
@@ -167,8 +169,6 @@ def test_a_silent_bench_heartbeat_means_emcy_8130_from_the_loader_and_its_torque
         assert emulator.loader.state is State.SWITCH_ON_DISABLED and emulator.loader.torque_nm < 0.01 * LOAD_NM
         (stop_at, stopping), (off_at, _) = emulator.loader.transitions[-2:]
         assert stopping == "QUICK_STOP_ACTIVE" and off_at - stop_at < 0.05
-    finally:
-        connection.close()
 
 
 def test_a_loader_whose_supervision_is_not_read_back_is_refused(tmp_path: Path) -> None:
