@@ -25,6 +25,7 @@ import numpy.typing as npt
 import yaml
 
 from bench.config import GearSpec
+from bench.errors import BenchError
 from bench.recorder import read_signals
 
 MOVE_DEG = 0.05  # above any presliding deflection (Ts/σ0 ≈ 0.006-0.02°), as the dead-zone metric
@@ -59,12 +60,20 @@ def steady_point(signals: dict[str, np.ndarray], gear: GearSpec, test: str) -> S
     return SteadyPoint(slope, float(np.mean(_torque(s, gear)[start:])), float(np.std(speeds) / max(abs(slope), 1e-9)), test)
 
 
-def breakaway(signals: dict[str, np.ndarray], gear: GearSpec) -> tuple[float, float | None]:
-    """(breakaway torque, presliding stiffness σ0 or None) of one slow ramp from rest."""
+def breakaway(signals: dict[str, np.ndarray], gear: GearSpec, test: str = "breakaway") -> tuple[float, float | None]:
+    """(breakaway torque, presliding stiffness σ0 or None) of one slow ramp from rest.
+
+    :raises BenchError: the rudder never moved: the ramp ended below the breakaway torque, and its peak is only a
+        lower bound (a soft or leaky gear builds pressure slowly; on the fitted paper gear 2 s gave 1.35 of 5.78 kN·m).
+    """
     s = _test_rows(signals)
     angle, torque = s["angle_deg"], _torque(s, gear)
     moved = np.nonzero(np.abs(angle - angle[0]) > MOVE_DEG)[0]
-    end = int(moved[0]) if len(moved) else len(angle)
+    if not len(moved):
+        reached = float(np.max(np.abs(torque - torque[0])))
+        raise BenchError(f"{test}: the rudder did not move {MOVE_DEG}° in its {s['test_t_s'][-1]:.1f} s ramp (the torque "
+                         f"rose {reached:.0f} N·m): the breakaway is above that; lengthen the test's duration_s")
+    end = int(moved[0])
     peak_index = int(np.argmax(np.abs(torque[:end] - torque[0])))
     peak = float(torque[peak_index])
     # presliding: torque rise against angle over the first half of the rise, before any slip
@@ -81,7 +90,7 @@ def breakaway(signals: dict[str, np.ndarray], gear: GearSpec) -> tuple[float, fl
 def fit(points: list[SteadyPoint], ts: float, load: float, max_variation: float = 0.3) -> dict[str, Any]:
     used = [p for p in points if p.variation <= max_variation and abs(p.speed) > 1e-6]
     if len(used) < 4:
-        raise ValueError(f"only {len(used)} steady-sliding points (need 4): the runs stick-slipped or did not move")
+        raise BenchError(f"only {len(used)} steady-sliding points (need 4): the runs stick-slipped or did not move")
     w = np.array([p.speed for p in used])
     f = np.array([p.torque for p in used])
     sign = np.sign(w)
@@ -132,7 +141,7 @@ def identify_from_runs(out: Path, summary: dict[str, Any], gear: GearSpec) -> di
     for run in summary["runs"]:
         signals = read_signals(out / run["dir"] / "signals.csv")
         if run["test"].startswith("breakaway_"):
-            breakaways[run["test"].split("_", 1)[1]] = breakaway(signals, gear)
+            breakaways[run["test"].split("_", 1)[1]] = breakaway(signals, gear, run["test"])
         else:
             points.append(steady_point(signals, gear, run["test"]))
     (peak_pos, s0_pos), (peak_neg, s0_neg) = breakaways["pos"], breakaways["neg"]

@@ -149,11 +149,12 @@ def test_ibac_and_adrc_stay_bounded_on_off_nominal_gears(tmp_path: Path, preset:
 
 def test_the_torque_form_keeps_the_motor_within_the_speed_limit_on_the_soft_paper_gear(tmp_path: Path) -> None:
     """In CST mode nothing else bounds the motor speed: on the fitted paper gear's −5° step the torque form ran the
-    motor to 8000 rpm, the low side cavitated and the plausibility check tripped. The governor keeps it at 3000 rpm."""
+    motor to 8000 rpm, the low side cavitated and the plausibility check tripped. The governor keeps it near 3000 rpm,
+    braking where the chamber pressure back-drives the pump (3715 rpm at zero torque without)."""
     neg = CampaignTest("step_neg", ReferenceSpec(type="step", amplitude_deg=-5.0, at_s=0.2), 1.5)
     friction = "../bench/campaigns/friction/identified-paper.yaml"
     run, signals = closed_loop(tmp_path, neg, "ibac", preset="paper", form="torque",
                                friction=str(Path(__file__).parent / friction))
     assert run["outcome"] == "pass", run.get("trip")
-    assert np.max(np.abs(signals["motor_speed_rpm"])) < 3000.0 * 1.1  # measured 3165 rpm: the torque lag overshoots
+    assert np.max(np.abs(signals["motor_speed_rpm"])) < 3000.0 * 1.1  # measured 3297 rpm: the torque lag overshoots
     assert np.min(signals["p1_bar"]) > 0.0 and abs(signals["angle_deg"][-1] + 5.0) < 0.2  # no cavitation; it arrives

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench.config import load_campaign, load_station
@@ -54,3 +55,31 @@ def test_a_viscous_term_set_to_zero_writes_a_loadable_file(tmp_path: Path) -> No
     path = tmp_path / "friction.yaml"
     write_friction_file(path, {k: values[k] for k in ("tc", "ws", "sigma2", "std")} | {"ts": 3500.0, "sigma0": 1e7, "sigma1": 1e4}, "test")
     assert load_friction(str(path), tmp_path, "x").sigma2 == 0.0
+
+
+def test_a_ramp_that_never_breaks_away_is_refused_not_taken_for_the_breakaway() -> None:
+    """The fitted paper gear's oil is soft and leaky: 2 s of the old 0.3 °/s ramp raised 1.35 kN·m of its 5.78 kN·m
+    breakaway, and that peak was reported as Ts (−77 %). A ramp whose rudder never moves is now an error naming it."""
+    from bench.errors import BenchError
+    from bench.identify import MOVE_DEG, breakaway
+
+    n = 2000
+    t = np.arange(n) * 1e-3
+    signals = {"phase": np.full(n, 2.0), "test_t_s": t, "angle_deg": np.full(n, 0.05) + 0.3 * MOVE_DEG * t / t[-1],
+               "p1_bar": 2.4 * t, "p2_bar": np.zeros(n)}
+    with pytest.raises(BenchError, match=r"breakaway_pos: the rudder did not move 0.05° in its 2.0 s ramp"):
+        breakaway(signals, load_station(None).gear, "breakaway_pos")
+    signals["angle_deg"] = np.where(t > 1.5, 0.05 + 2 * MOVE_DEG, 0.05)  # it moved at 1.5 s: the torque then
+    torque, _ = breakaway(signals, load_station(None).gear, "breakaway_pos")
+    assert torque == pytest.approx(2.4 * 1.5 * 1e5 * 2.5e-3, rel=0.01)
+
+
+def test_the_paper_gear_s_friction_is_identified_with_its_load_bias() -> None:
+    """The shipped paper file, identified with ramps long and steep enough to break away both ways (0.6 °/s, 20 s):
+    Ts within 15 % of 5.78 kN·m and the −3 kN·m load bias within 0.3 kN·m (were −77 % and −0.09 kN·m)."""
+    from bench.config import CAMPAIGNS_DIR
+
+    model = load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper")
+    truth = load_preset("paper")
+    assert model.ts == pytest.approx((truth.plant.ts_pos + truth.plant.ts_neg) / 2, rel=0.15)
+    assert model.load_torque == pytest.approx(truth.load_torque, abs=300.0)

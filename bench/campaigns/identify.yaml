@@ -21,7 +21,7 @@ tests:
   - {name: v8p0_neg, reference: {type: ramp, rate_deg_s: -8.0}, duration_s: 3.0}
   - {name: v11p0_pos, reference: {type: ramp, rate_deg_s: 11.0}, duration_s: 2.5}
   - {name: v11p0_neg, reference: {type: ramp, rate_deg_s: -11.0}, duration_s: 2.5}
-  - {name: breakaway_pos, reference: {type: ramp, rate_deg_s: 0.3}, duration_s: 2.0}
-  - {name: breakaway_neg, reference: {type: ramp, rate_deg_s: -0.3}, duration_s: 2.0}
+  - {name: breakaway_pos, reference: {type: ramp, rate_deg_s: 0.6}, duration_s: 20.0}
+  - {name: breakaway_neg, reference: {type: ramp, rate_deg_s: -0.6}, duration_s: 20.0}
 controllers:
   - {name: flow, type: open_loop}

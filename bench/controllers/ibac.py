@@ -123,11 +123,15 @@ class IbacController:
         else:
             raw = torque / self.k_torque
             # in CST nothing else bounds the motor speed (measured: 8000 rpm on the soft paper gear, the low side
-            # cavitating): the torque that drives further falls to 0 over the last 10 % below the speed limit
+            # cavitating): the torque that drives further falls to 0 over the last 10 % below the speed limit, and
+            # beyond it the motor is braked (the chamber pressure back-drives the pump: 3715 rpm with no torque)
             motor = meas.motor_speed_rpm * RPM_TO_RAD_S
-            governor = max(0.0, min(1.0, (self.speed_limit - abs(motor)) / (0.1 * self.speed_limit)))
-            limit = self.torque_limit * (governor if raw * motor > 0 else 1.0)
-            command = Command(torque_nm=max(-limit, min(limit, raw)))
+            margin = (self.speed_limit - abs(motor)) / (0.1 * self.speed_limit)
+            limit = self.torque_limit * (max(0.0, min(1.0, margin)) if raw * motor > 0 else 1.0)
+            torque_nm = max(-limit, min(limit, raw))
+            if margin < 0:  # over the limit: brake in proportion, the whole torque at 10 % over
+                torque_nm = -math.copysign(self.torque_limit * min(1.0, -margin), motor)
+            command = Command(torque_nm=torque_nm)
             self._saturated = 1 if raw > limit else -1 if raw < -limit else 0
         self.observer.update(w, e2, dt)
         if p.adapt:
