@@ -97,14 +97,14 @@ def test_a_constant_load_through_the_loader_moves_the_plant_as_the_emulator_s_lo
 
 
 @contextlib.contextmanager
-def _commissioned_loader() -> Iterator[tuple[Emulator, Rig, LoaderRun]]:
+def _commissioned_loader(station: StationConfig = LOADER_STATION) -> Iterator[tuple[Emulator, Rig, LoaderRun]]:
     """The loader station in process, commissioned, nodes started, the loader asked to enable with a constant load."""
-    codec = make_codec(LOADER_STATION)
-    connection = connect(LOADER_STATION, codec, load_preset("realistic"))
+    codec = make_codec(station)
+    connection = connect(station, codec, load_preset("realistic"))
     emulator = connection.emulator
     assert emulator is not None and emulator.loader is not None
     try:
-        rig = Rig(LOADER_STATION, codec, connection.bus, emulator.pump)
+        rig = Rig(station, codec, connection.bus, emulator.pump)
         rig.commission(MODE_CSV)
         assert rig.loader is not None
         loader = LoaderRun(rig.loader, ConstantLoad(LOAD_NM))
@@ -115,10 +115,21 @@ def _commissioned_loader() -> Iterator[tuple[Emulator, Rig, LoaderRun]]:
         connection.close()
 
 
-def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
+@pytest.mark.parametrize(("reaction", "ends"), [
+    ("quick_stop", ["QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]),
+    ("disable_voltage", ["OPERATION_ENABLED", "SWITCH_ON_DISABLED"]),
+    ("fault", ["FAULT_REACTION_ACTIVE", "FAULT"]),
+])
+def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero(reaction: str, ends: list[str]) -> None:
     """The loader's RPDO deadline (0x1400 sub 5, 10 ms) fires when the bench stops commanding it: EMCY 0x8250 from
-    node 5, which trips the bench, and the configured reaction (quick stop) takes its torque away."""
-    with _commissioned_loader() as (emulator, rig, loader):
+    node 5, which trips the bench, and the configured reaction (0x6007, written and read back by commissioning)
+    takes its torque away: quick stop then disable, disable at once, or fault."""
+    device = LOADER_STATION.devices["loader"]
+    assert device.supervision is not None
+    loader_device = dataclasses.replace(device, supervision=dataclasses.replace(device.supervision, reaction=reaction))
+    station = dataclasses.replace(LOADER_STATION, devices={**LOADER_STATION.devices, "loader": loader_device})
+    with _commissioned_loader(station) as (emulator, rig, loader):
+        assert rig.commissioned["loader"].supervision["reaction_0x6007"] == {"quick_stop": 3, "disable_voltage": 2, "fault": 1}[reaction]  # CiA 402
         assert rig.loader is not None and emulator.loader is not None
         period = LOADER_STATION.period_s
         for tick in range(400):  # the drive stays disabled (its commands keep its own supervision quiet)
@@ -131,8 +142,8 @@ def test_no_loader_rpdo_means_emcy_8250_and_its_torque_to_zero() -> None:
                 assert rig.loader.state(now) is State.OPERATION_ENABLED and emulator.loader.torque_nm == pytest.approx(LOAD_NM, abs=30.0)
                 assert rig.trip is None
         assert rig.trip is not None and rig.trip[0] == "emcy" and "node 5: 0x8250" in rig.trip[1]
-        assert emulator.loader.state is State.SWITCH_ON_DISABLED and emulator.loader.torque_nm == 0.0
-        assert [t[1] for t in emulator.loader.transitions[-2:]] == ["QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
+        assert emulator.loader.state is State[ends[-1]] and emulator.loader.torque_nm == 0.0
+        assert [t[1] for t in emulator.loader.transitions[-2:]] == ends
         assert rig.loader.status(400 * period).torque_nm == 0.0
         assert rig.loader.goal is Goal.ENABLED  # the bench did not stop it: the loader's own supervision did
 
