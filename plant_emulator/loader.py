@@ -9,13 +9,13 @@ its objects), supervises nothing by itself (communication loss is what its 0x101
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Final
 
 from drivers import cia402
 from drivers.cia402 import Command, State
-from drivers.devices import DeviceConfig
 from drivers.scaling import DriveScaling, drive_scaling
-from plant_emulator.devices import EmulatedDevice
+from drivers.units import DEG_S_PER_RPM
 from plant_emulator.nodes import (
     INT16_MAX,
     _Cia402Model,
@@ -24,11 +24,11 @@ from plant_emulator.nodes import (
 from plant_emulator.params import LoaderParams
 from plant_emulator.plant import Plant
 
-DEG_S_PER_RPM: Final = 6.0
 #: quick stop and the fault reaction end when the torque is below this share of the torque limit
 SETTLED_SHARE: Final = 1e-3
 
 
+@dataclass
 class LoaderModel(_Cia402Model):
     """The loader's CiA-402 state machine and torque actuator; ``torque_nm`` is what it applies to the stock now.
 
@@ -36,14 +36,7 @@ class LoaderModel(_Cia402Model):
     positive the way its positive torque pushes, i.e. the negative rudder rate.
     """
 
-    def __init__(self, name: str, device: EmulatedDevice, config: DeviceConfig, params: LoaderParams) -> None:
-        self.name = name
-        self.device = device
-        self.config = config
-        self.params = params
-        self.node_id = device.node_id
-        self.transitions: list[tuple[float, str]] = []
-        self.reboot()
+    params: LoaderParams
 
     def reboot(self) -> None:
         """Application reset (power-on, NMT reset node): disabled, no torque, scaling from its objects."""

@@ -128,12 +128,13 @@ class _DeviceModel:
             self.reboot()
 
 
+@dataclass
 class _Cia402Model(_DeviceModel):
     """What every emulated CiA-402 drive shares (the servo drive, the load simulator): its state, the transitions
     it went through, and the reaction 0x6007 names when its communication-loss supervision fires."""
 
-    state: State
-    transitions: list[tuple[float, str]]
+    state: State = field(init=False)
+    transitions: list[tuple[float, str]] = field(default_factory=list, init=False)
 
     def on_comm_loss(self, code: int, reaction: int, now: float) -> None:
         """The device's supervision fired (EMCY and 0x603F already done): react as 0x6007 says."""
@@ -154,6 +155,7 @@ class _Cia402Model(_DeviceModel):
             self.state = state
 
 
+@dataclass
 class DriveModel(_Cia402Model):
     """The servo drive's application: CiA-402 state machine, CSV/CST, fault and comm-loss reactions.
 
@@ -162,14 +164,7 @@ class DriveModel(_Cia402Model):
     never follows 0x6060), ``ignores_heartbeat_consumer`` (0x1016 writes are acknowledged, not kept).
     """
 
-    def __init__(self, name: str, device: EmulatedDevice, config: DeviceConfig, quirks: frozenset[str] = frozenset()) -> None:
-        self.name = name
-        self.device = device
-        self.config = config
-        self.quirks = quirks
-        self.node_id = device.node_id
-        self.transitions: list[tuple[float, str]] = []
-        self.reboot()
+    quirks: frozenset[str] = frozenset()
 
     @property
     def error_code(self) -> int:
