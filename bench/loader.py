@@ -20,11 +20,11 @@ from drivers.channel import Inbox, Outbox
 from drivers.cia402 import Goal, State
 from drivers.errors import ProtocolError, StaleDataError
 from drivers.scaling import DriveScaling
+from drivers.units import DEG_S_PER_RPM
 from plant_emulator.loads import LoadModel
 
 #: signals.csv column of the torque the loader measures on the stock (beside LOAD_COLUMN, the commanded one)
 LOAD_MEASURED_COLUMN: Final = "load_measured_nm"
-DEG_S_PER_RPM: Final = 6.0
 
 
 @dataclass(frozen=True, slots=True)
