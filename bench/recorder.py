@@ -106,31 +106,31 @@ class TraceRecorder:
         # the trace is the bus order and every frame keeps its own stamp.
         stamp = msg.timestamp
         if not self.reorder_window_s:  # lock-step: bench time, in order by construction; straight to the block
-            if stamp < self._written:
-                self.inversions += 1
-            self._written = self._newest = max(self._written, stamp)
-            self._lines.append(candump_line(msg, self.channel))
-            if len(self._lines) >= self._block:
-                self.flush()
-            return
-        if stamp < self._newest:
-            self.reordered += 1
-        self._newest = max(self._newest, stamp)
-        heapq.heappush(self._window, (stamp, self._traced, candump_line(msg, self.channel)))
-        self._traced += 1
-        self._release(self._newest - self.reorder_window_s)
+            self._write(stamp, candump_line(msg, self.channel))
+        else:
+            if stamp < self._newest:
+                self.reordered += 1
+            self._newest = max(self._newest, stamp)
+            heapq.heappush(self._window, (stamp, self._traced, candump_line(msg, self.channel)))
+            self._traced += 1
+            self._release(self._newest - self.reorder_window_s)
+        if len(self._lines) >= self._block:
+            self.flush()
 
     def _release(self, upto: float) -> None:
         """Move every frame stamped at or before ``upto`` from the window to the block, in stamp order."""
         window = self._window
         while window and window[0][0] <= upto:
             stamp, _, line = heapq.heappop(window)
-            if stamp < self._written:
-                self.inversions += 1
-            self._written = max(self._written, stamp)
-            self._lines.append(line)
-        if len(self._lines) >= self._block:
-            self.flush()
+            self._write(stamp, line)
+
+    def _write(self, stamp: float, line: str) -> None:
+        """One line into the block; one stamped before a line already there is an inversion, kept as stamped."""
+        if stamp < self._written:
+            self.inversions += 1
+        else:
+            self._written = stamp
+        self._lines.append(line)
 
     def flush(self) -> None:
         if self._lines and not self._file.closed:
