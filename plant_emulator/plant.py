@@ -34,10 +34,22 @@ class Plant:
         self.x[:] = 0.0
         self.x[m.X_P1] = self.x[m.X_P2] = self.params.p_boost
         self.x[m.X_TH] = math.radians(self.preset.initial_angle_deg)
+        self.x[m.X_Z] = self._bristles_at_rest()
         self.u[:] = m.default_inputs()
         self.u[m.U_TLOAD] = self.preset.load_torque
         self.u[m.U_FSCALE] = self.preset.friction_scale
         self.steps = 0
+
+    def _bristles_at_rest(self) -> float:
+        """The bristle deflection that holds the load bias and the bench spring at the start, with both chambers at
+        boost pressure: a gear that has stood under its load is at rest, it does not creep when the run begins (with
+        z = 0 the paper twin crept 0.05° in its first 20 ms, before any command). Clipped to what the seals can hold."""
+        friction = self.preset.friction_scale * self.params.sigma0
+        if friction <= 0.0:
+            return 0.0
+        held = -(self.preset.load_torque + self.params.g_spring * self.x[m.X_TH])
+        z_max = max(self.params.ts_pos, self.params.ts_neg) / self.params.sigma0
+        return min(max(held / friction, -z_max), z_max)
 
     @property
     def time(self) -> float:

@@ -210,3 +210,27 @@ def test_compiled_model_equals_the_python_source() -> None:
 def test_parameters_refuse_inconsistent_friction() -> None:
     with pytest.raises(ValueError, match="breakaway"):
         PlantParams(tc=2000.0, ts_pos=1500.0)
+
+
+@pytest.mark.parametrize("load_nm", [-3000.0, 2000.0])
+def test_a_gear_under_its_load_bias_starts_at_rest(load_nm: float) -> None:
+    """The seals hold the preset's load bias from the first step: nothing creeps before a command (with the bristles
+    unloaded at the start the paper twin crept 0.05° in 20 ms, and every compensator began its +step reversing)."""
+    preset = replace(load_preset("paper"), load_torque=load_nm)
+    plant = Plant(preset)
+    assert plant.params.sigma0 * plant.x[m.X_Z] == pytest.approx(-load_nm)
+    plant.brake()
+    plant.advance(0.2)
+    plant.command_velocity(0.0)
+    plant.advance(0.3)
+    assert abs(plant.angle_deg) < 1e-6
+    assert plant.x[m.X_P1] == pytest.approx(plant.x[m.X_P2], abs=1.0)
+
+
+def test_a_load_beyond_the_breakaway_moves_the_gear_from_the_start() -> None:
+    preset = replace(load_preset("paper"), load_torque=-8000.0)  # above Ts± = 5.6 / 5.9 kN·m: the load overhauls
+    plant = Plant(preset)
+    assert plant.x[m.X_Z] == pytest.approx(max(plant.params.ts_pos, plant.params.ts_neg) / plant.params.sigma0)
+    plant.brake()
+    plant.advance(0.2)
+    assert plant.angle_deg > 0.1  # the load torque is on the equation's right with a minus: −8 kN·m pushes to +
