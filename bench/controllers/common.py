@@ -146,9 +146,10 @@ class LugreObserver:
         self.bound = 3 * max(friction.ts, friction.tc) / friction.sigma0
         self.reset()
 
-    def reset(self) -> None:
-        self.z0 = 0.0
-        self.z1 = 0.0
+    def reset(self, at_rest_under: float = 0.0) -> None:
+        """Start with the bristles holding a load of ``at_rest_under`` N·m (σ0·ẑ = −T_L): a gear at rest under its
+        load bias is held by its seals, and an observer started at ẑ = 0 would ask the pump to hold it instead."""
+        self.z0 = self.z1 = max(-self.bound, min(self.bound, -at_rest_under / self.friction.sigma0))
 
     def update(self, w: float, e2: float, dt: float) -> None:
         a = self.friction.rate(w)

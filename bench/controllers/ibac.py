@@ -91,7 +91,7 @@ class IbacController:
     def reset(self) -> None:
         self.filter.reset()
         self.speed.reset()
-        self.observer.reset()
+        self.observer.reset(at_rest_under=self.friction.load_torque)
         self.chi = 0.0
         self.theta_f = 1.0
         self.load = self.friction.load_torque
