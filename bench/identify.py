@@ -28,7 +28,8 @@ from bench.config import GearSpec
 from bench.errors import BenchError
 from bench.recorder import read_signals
 
-MOVE_DEG = 0.05  # above any presliding deflection (Ts/σ0 ≈ 0.006-0.02°), as the dead-zone metric
+MOVE_DEG = 0.05  # the first movement, as the dead-zone metric: the presliding slope is fitted before it
+SLIP_DEG = 0.5  # clearly sliding: a LuGre rudder creeps toward its breakaway (the paper gear 0.05° at 81-92 % of Ts)
 STEADY_SHARE = 0.6
 
 
@@ -63,19 +64,23 @@ def steady_point(signals: dict[str, np.ndarray], gear: GearSpec, test: str) -> S
 def breakaway(signals: dict[str, np.ndarray], gear: GearSpec, test: str = "breakaway") -> tuple[float, float | None]:
     """(breakaway torque, presliding stiffness σ0 or None) of one slow ramp from rest.
 
-    :raises BenchError: the rudder never moved: the ramp ended below the breakaway torque, and its peak is only a
+    The breakaway is the largest torque before the rudder has slid SLIP_DEG: the pressure peaks as it slips and
+    falls toward Tc. The first MOVE_DEG is still presliding creep (on the paper gear at 81-92 % of Ts: taken for the
+    breakaway, Ts came out −13 %).
+
+    :raises BenchError: the rudder never slid: the ramp ended below the breakaway torque, and its peak is only a
         lower bound (a soft or leaky gear builds pressure slowly; on the fitted paper gear 2 s gave 1.35 of 5.78 kN·m).
     """
     s = _test_rows(signals)
     angle, torque = s["angle_deg"], _torque(s, gear)
-    moved = np.nonzero(np.abs(angle - angle[0]) > MOVE_DEG)[0]
-    if not len(moved):
+    travel = np.abs(angle - angle[0])
+    slid = np.nonzero(travel > SLIP_DEG)[0]
+    if not len(slid):
         reached = float(np.max(np.abs(torque - torque[0])))
-        raise BenchError(f"{test}: the rudder did not move {MOVE_DEG}° in its {s['test_t_s'][-1]:.1f} s ramp (the torque "
+        raise BenchError(f"{test}: the rudder did not slide {SLIP_DEG}° in its {s['test_t_s'][-1]:.1f} s ramp (the torque "
                          f"rose {reached:.0f} N·m): the breakaway is above that; lengthen the test's duration_s")
-    end = int(moved[0])
-    peak_index = int(np.argmax(np.abs(torque[:end] - torque[0])))
-    peak = float(torque[peak_index])
+    peak = float(torque[int(np.argmax(np.abs(torque[:int(slid[0])] - torque[0])))])
+    end = int(np.nonzero(travel > MOVE_DEG)[0][0])
     # presliding: torque rise against angle over the first half of the rise, before any slip
     rise = np.abs(torque[:end] - torque[0])
     part = rise <= 0.5 * abs(peak - torque[0])

@@ -61,25 +61,40 @@ def test_a_ramp_that_never_breaks_away_is_refused_not_taken_for_the_breakaway() 
     """The fitted paper gear's oil is soft and leaky: 2 s of the old 0.3 °/s ramp raised 1.35 kN·m of its 5.78 kN·m
     breakaway, and that peak was reported as Ts (−77 %). A ramp whose rudder never moves is now an error naming it."""
     from bench.errors import BenchError
-    from bench.identify import MOVE_DEG, breakaway
+    from bench.identify import SLIP_DEG, breakaway
 
     n = 2000
     t = np.arange(n) * 1e-3
-    signals = {"phase": np.full(n, 2.0), "test_t_s": t, "angle_deg": np.full(n, 0.05) + 0.3 * MOVE_DEG * t / t[-1],
+    signals = {"phase": np.full(n, 2.0), "test_t_s": t, "angle_deg": np.full(n, 0.05) + 0.3 * SLIP_DEG * t / t[-1],
                "p1_bar": 2.4 * t, "p2_bar": np.zeros(n)}
-    with pytest.raises(BenchError, match=r"breakaway_pos: the rudder did not move 0.05° in its 2.0 s ramp"):
+    with pytest.raises(BenchError, match=r"breakaway_pos: the rudder did not slide 0.5° in its 2.0 s ramp"):
         breakaway(signals, load_station(None).gear, "breakaway_pos")
-    signals["angle_deg"] = np.where(t > 1.5, 0.05 + 2 * MOVE_DEG, 0.05)  # it moved at 1.5 s: the torque then
+    signals["angle_deg"] = np.where(t > 1.5, 0.05 + 2 * SLIP_DEG, 0.05)  # it slid at 1.5 s: the torque then
     torque, _ = breakaway(signals, load_station(None).gear, "breakaway_pos")
     assert torque == pytest.approx(2.4 * 1.5 * 1e5 * 2.5e-3, rel=0.01)
 
 
+def test_the_breakaway_is_the_torque_peak_as_the_rudder_slips_not_its_presliding_creep() -> None:
+    """A LuGre rudder creeps before it slips: on the paper gear it passed 0.05° at 81-92 % of Ts. The breakaway is
+    the torque peak before it has slid 0.5°, after which the friction falls toward Tc."""
+    from bench.identify import breakaway
+
+    n = 3000
+    t = np.arange(n) * 1e-3
+    creep = np.where(t < 2.0, 0.06 * t / 2.0, 0.06 + 2.0 * (t - 2.0))  # 0.05° of creep at 1.67 s, slip at 2 s
+    p1 = np.where(t < 2.0, 2.4 * t, 2.4 * 2.0 - 1.0 * (t - 2.0))  # the pressure falls once it slips
+    signals = {"phase": np.full(n, 2.0), "test_t_s": t, "angle_deg": creep, "p1_bar": p1, "p2_bar": np.zeros(n)}
+    torque, _ = breakaway(signals, load_station(None).gear, "breakaway_pos")
+    assert torque == pytest.approx(2.4 * 2.0 * 1e5 * 2.5e-3, rel=0.01)
+
+
 def test_the_paper_gear_s_friction_is_identified_with_its_load_bias() -> None:
     """The shipped paper file, identified with ramps long and steep enough to break away both ways (0.6 °/s, 20 s):
-    Ts within 15 % of 5.78 kN·m and the −3 kN·m load bias within 0.3 kN·m (were −77 % and −0.09 kN·m)."""
+    Ts within 5 % of the mean of Ts± and the −3 kN·m load bias within 0.3 kN·m (measured −1.8 % and −2.81 kN·m: one
+    breakaway pair cannot tell half of Ts+ − Ts−, 0.21 kN·m here, from a load)."""
     from bench.config import CAMPAIGNS_DIR
 
     model = load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper")
     truth = load_preset("paper")
-    assert model.ts == pytest.approx((truth.plant.ts_pos + truth.plant.ts_neg) / 2, rel=0.15)
+    assert model.ts == pytest.approx((truth.plant.ts_pos + truth.plant.ts_neg) / 2, rel=0.05)
     assert model.load_torque == pytest.approx(truth.load_torque, abs=300.0)
