@@ -29,7 +29,7 @@ from bench.errors import BenchError
 from bench.recorder import read_signals
 
 MOVE_DEG = 0.05  # the first movement, as the dead-zone metric: the presliding slope is fitted before it
-SLIP_DEG = 0.5  # clearly sliding: a LuGre rudder creeps toward its breakaway (the paper gear 0.05° at 81-92 % of Ts)
+SLIP_DEG = 0.5  # clearly sliding: a LuGre rudder creeps toward its breakaway (the paper gear 0.05° at 85-92 % of Ts)
 STEADY_SHARE = 0.6
 
 
@@ -65,8 +65,8 @@ def breakaway(signals: dict[str, np.ndarray], gear: GearSpec, test: str = "break
     """(breakaway torque, presliding stiffness σ0 or None) of one slow ramp from rest.
 
     The breakaway is the largest torque before the rudder has slid SLIP_DEG: the pressure peaks as it slips and
-    falls toward Tc. The first MOVE_DEG is still presliding creep (on the paper gear at 81-92 % of Ts: taken for the
-    breakaway, Ts came out −13 %).
+    falls toward Tc. The first MOVE_DEG is still presliding creep (on the paper gear at 85-92 % of Ts: taken for the
+    breakaway, Ts came out −11 %).
 
     :raises BenchError: the rudder never slid: the ramp ended below the breakaway torque, and its peak is only a
         lower bound (a soft or leaky gear builds pressure slowly; on the fitted paper gear 2 s gave 1.35 of 5.78 kN·m).

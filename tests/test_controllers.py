@@ -157,7 +157,7 @@ def test_the_torque_form_keeps_the_motor_within_the_speed_limit_on_the_soft_pape
                                friction=str(Path(__file__).parent / friction))
     assert run["outcome"] == "pass", run.get("trip")
     # at full torque the motor gains 284 rpm in one 1 ms period, and the governor sees the speed once a period:
-    # measured 3311 rpm (3715 without the brake, 8000 without the governor)
+    # measured 3226 rpm (3311 on the previous fit; 3715 without the brake, 8000 without the governor)
     assert np.max(np.abs(signals["motor_speed_rpm"])) < 3000.0 * 1.15
     assert np.min(signals["p1_bar"]) > 0.0 and abs(signals["angle_deg"][-1] + 5.0) < 0.2  # no cavitation; it arrives
 
@@ -173,4 +173,4 @@ def test_a_compensator_leaves_a_gear_at_rest_under_its_load_bias_alone(tmp_path:
     before = signals["test_t_s"] < 0.2
     assert np.all(signals["angle_deg"][before] == 0.0)
     assert np.max(np.abs(signals["p1_bar"][before] - signals["p2_bar"][before])) < 1.0
-    assert run["metrics"]["dead_zone_s"] < 0.07  # measured 57 ms, the PID's (129 and 300 ms before)
+    assert run["metrics"]["dead_zone_s"] < 0.07  # measured 54 ms, the PID's (129 and 300 ms before)

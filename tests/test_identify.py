@@ -75,7 +75,7 @@ def test_a_ramp_that_never_breaks_away_is_refused_not_taken_for_the_breakaway() 
 
 
 def test_the_breakaway_is_the_torque_peak_as_the_rudder_slips_not_its_presliding_creep() -> None:
-    """A LuGre rudder creeps before it slips: on the paper gear it passed 0.05° at 81-92 % of Ts. The breakaway is
+    """A LuGre rudder creeps before it slips: on the paper gear it passed 0.05° at 85-92 % of Ts. The breakaway is
     the torque peak before it has slid 0.5°, after which the friction falls toward Tc."""
     from bench.identify import breakaway
 
@@ -89,12 +89,14 @@ def test_the_breakaway_is_the_torque_peak_as_the_rudder_slips_not_its_presliding
 
 
 def test_the_paper_gear_s_friction_is_identified_with_its_load_bias() -> None:
-    """The shipped paper file, identified with ramps long and steep enough to break away both ways (0.6 °/s, 20 s):
-    Ts within 5 % of the mean of Ts± and the −3 kN·m load bias within 0.3 kN·m (measured −1.8 % and −2.81 kN·m: one
-    breakaway pair cannot tell half of Ts+ − Ts−, 0.21 kN·m here, from a load)."""
+    """The shipped paper file, identified with ramps long and steep enough to break away both ways (0.6 °/s, 20 s),
+    its breakaways the torque peaks before 0.5° of slide. One breakaway pair gives Ts+ + T_L upward and Ts− − T_L
+    downward: it measures the mean of Ts± and T_L + (Ts+ − Ts−)/2, and cannot tell a load from a difference of Ts+ and
+    Ts−. Measured: Ts −1.9 % and the load 36 N·m from that (were −77 % and −0.09 kN·m with ramps that never broke away,
+    −11 % taking the first 0.05° for the breakaway)."""
     from bench.config import CAMPAIGNS_DIR
 
     model = load_friction("friction/identified-{preset}.yaml", CAMPAIGNS_DIR, "paper")
     truth = load_preset("paper")
     assert model.ts == pytest.approx((truth.plant.ts_pos + truth.plant.ts_neg) / 2, rel=0.05)
-    assert model.load_torque == pytest.approx(truth.load_torque, abs=300.0)
+    assert model.load_torque == pytest.approx(truth.load_torque + (truth.plant.ts_pos - truth.plant.ts_neg) / 2, abs=150.0)

@@ -2,7 +2,7 @@
 # Stribeck region, and slow breakaway ramps from rest. `bench identify` runs this and fits the LuGre
 # parameters from the recorded signals only (angle, p1, p2); see bench/identify.py.
 # The breakaway ramps are long and steep enough to break away on a soft, leaky gear with a load bias: the
-# fitted paper twin breaks away after 2.9 s upward and 8.6 s downward (0.3 °/s for 2 s never moved it).
+# fitted paper twin breaks away after 2.8 s upward and 7.4 s downward (0.3 °/s for 2 s never moved it).
 name: identify
 description: LuGre friction identification (constant-velocity runs and breakaway ramps)
 presets: [realistic]

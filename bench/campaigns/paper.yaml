@@ -16,7 +16,7 @@ tests:
 controllers:
   - name: pid                      # the baseline: no friction compensation (the paper's Fig. 6A)
     type: pid
-    params: {kp: 11.6, ki: 4.0, kd: 0.0}   # fitted with the paper preset (its header comment)
+    params: {kp: 11.0, ki: 4.0, kd: 0.0}   # fitted with the paper preset (its header comment)
   - name: ibac                     # integral back-stepping adaptive, speed output (the rig's CSV mode)
     type: ibac
     params: {form: speed, friction: "friction/identified-{preset}.yaml"}
