@@ -212,6 +212,13 @@ def derivatives(x: np.ndarray, u: np.ndarray, p: np.ndarray, dx: np.ndarray) -> 
 
 
 @numba.njit(cache=True, fastmath=False)
+def bristle_limit(p: np.ndarray) -> float:
+    """The largest bristle deflection |z| (the breakaway of the stronger direction over σ0): the integrator's guard
+    and the most a gear starting at rest can hold its load with."""
+    return float(max(p[TS_POS], p[TS_NEG]) / p[SIGMA0])
+
+
+@numba.njit(cache=True, fastmath=False)
 def advance(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n: int) -> None:
     """Integrate ``x`` in place over ``n`` RK4 steps of ``h`` with ``u`` held."""
     k1 = np.empty(N_DYN)
@@ -219,7 +226,7 @@ def advance(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n: int) -> No
     k3 = np.empty(N_DYN)
     k4 = np.empty(N_DYN)
     xs = x.copy()
-    z_max = max(p[TS_POS], p[TS_NEG]) / p[SIGMA0]
+    z_max = bristle_limit(p)
     for _ in range(n):
         # speed-reference slew limit of the drive ("soft start"), applied per step
         if u[U_MODE] == MODE_VELOCITY and p[ACC_LIM] > 0.0:

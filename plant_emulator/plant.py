@@ -48,7 +48,7 @@ class Plant:
         if friction <= 0.0:
             return 0.0
         held = -(self.preset.load_torque + self.params.g_spring * self.x[m.X_TH])
-        z_max = max(self.params.ts_pos, self.params.ts_neg) / self.params.sigma0
+        z_max = m.bristle_limit(self.p)
         return min(max(held / friction, -z_max), z_max)
 
     @property

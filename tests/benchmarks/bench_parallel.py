@@ -57,9 +57,9 @@ def ceiling(campaign: str, root: Path) -> float:
     with cf.ProcessPoolExecutor(2, mp_context=context) as pool:
         pair = [pool.submit(_one_run_s, campaign, str(root / f"pair{i}")) for i in range(2)]
         together = [f.result() for f in pair]
-    print(f"one run alone {alone:.2f} s, two at once {together[0]:.2f} / {together[1]:.2f} s: "
-          f"ceiling {2 * alone / max(together):.2f}x", flush=True)
-    return 2 * alone / max(together)
+    cap = 2 * alone / max(together)
+    print(f"one run alone {alone:.2f} s, two at once {together[0]:.2f} / {together[1]:.2f} s: ceiling {cap:.2f}x", flush=True)
+    return cap
 
 
 def same_signals(a: Path, b: Path) -> bool:
