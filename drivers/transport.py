@@ -174,14 +174,17 @@ def _interface_flags(name: str) -> int:
 
 
 class LockstepVirtualBus(VirtualBus):
-    """python-can's VirtualBus, handing receivers a light copy that shares the payload.
+    """python-can's VirtualBus, handing receivers a light copy that shares the payload, or the frame itself.
 
     VirtualBus deep-copies every frame for every receiver (≈5.5 µs of its ≈7 µs send), which was
     40 % of a lock-step control period with the emulator in process. Senders here never touch a
     frame after sending it, so each receiver gets its own Message (own timestamp, channel and
-    direction) around the same payload. Its receive queue is a SimpleQueue and ``recv`` skips the
-    generic bookkeeping when no filters are set. Same channel registry: plain VirtualBus peers
-    interoperate (they put into and take from the same kind of queues).
+    direction) around the same payload; on a channel of just the two ends of a lock-step pair
+    (:func:`open_in_process_pair`) the receiver gets the sender's Message itself, stamp and direction
+    as the sender left them (the bench marks what it receives as received; the emulator does not look).
+    Its receive queue is a SimpleQueue and ``recv`` skips the generic bookkeeping when no filters are
+    set. Same channel registry: plain VirtualBus peers interoperate (they put into and take from the
+    same kind of queues).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -194,18 +197,24 @@ class LockstepVirtualBus(VirtualBus):
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """As BusABC.recv; without filters, straight from the queue (the lock-step link polls a lot)."""
-        if self._filters is not None:
+        if self._filters is not None or self._is_shutdown:  # a shut-down bus raises, as VirtualBus does
             return super().recv(timeout)
-        self._check_if_open()
         try:
             return self.queue.get_nowait() if not timeout else self.queue.get(timeout=timeout)
         except queue.Empty:
             return None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if self._is_shutdown:
+            self._check_if_open()  # raises
+        peers: list[Any] = self.channel  # plain VirtualBus peers' queue.Queue, lock-step ends' SimpleQueue
+        if len(peers) == 2 and self.preserve_timestamps and not self.receive_own_messages:
+            peer = peers[1] if peers[0] is self.queue else peers[0]
+            if type(peer) is queue.SimpleQueue:  # the other end of a lock-step pair: the frame itself
+                peer.put(msg)
+                return
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
-        for bus_queue in self.channel:
+        for bus_queue in peers:
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue
             # the fields set one by one, not through Message.__init__'s keywords (half the cost of a send)
@@ -300,11 +309,12 @@ class BusLoad:
 
     def add(self, msg: can.Message) -> None:
         self.frames += 1
-        self.bits += frame_bits(msg)
+        self.bits += (67 if msg.is_extended_id else 47) + 8 * len(msg.data)  # frame_bits, inline: every frame
         stamp = msg.timestamp
-        if self.first_s is None:
-            self.first_s = stamp
-        if self.last_s is None or stamp > self.last_s:
+        last = self.last_s
+        if last is None:
+            self.first_s = self.last_s = stamp
+        elif stamp > last:
             self.last_s = stamp
 
     @property

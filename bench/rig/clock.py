@@ -26,12 +26,17 @@ class LatenessStats:
     BINS = 10_000
 
     def __init__(self) -> None:
-        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self._counts = [0] * (self.BINS + 1)  # a list: one element added to per period (numpy's is 5x dearer)
         self.count = 0
         self.max_s = 0.0
 
+    @property
+    def counts(self) -> np.ndarray:
+        """Periods per bin, the overflow bin last."""
+        return np.asarray(self._counts, dtype=np.int64)
+
     def add(self, late_s: float) -> None:
-        self.counts[min(int(max(late_s, 0.0) / self.BIN_S), self.BINS)] += 1
+        self._counts[min(int(max(late_s, 0.0) / self.BIN_S), self.BINS)] += 1
         self.count += 1
         self.max_s = max(self.max_s, late_s)
 

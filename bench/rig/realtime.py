@@ -189,14 +189,14 @@ def _gc_back() -> None:
 def histogram(stats: LatenessStats) -> dict[str, Any]:
     """A period-time histogram as meta.json keeps it: count, p50/p99/max and every non-empty bin with its edges
     ``[from_s, to_s, count]`` (the last bin, beyond 100 ms, has no upper edge: null)."""
+    counts = stats.counts
     bins = [
         [
             round(index * stats.BIN_S, 9),
             round((index + 1) * stats.BIN_S, 9) if index < stats.BINS else None,
-            n,
+            int(counts[index]),
         ]
-        for index in map(int, stats.counts.nonzero()[0])
-        for n in (int(stats.counts[index]),)
+        for index in map(int, counts.nonzero()[0])
     ]
     return {
         "count": stats.count,

@@ -54,7 +54,7 @@ from drivers.channel import (
 )
 from drivers.commissioning import Commissioned
 from drivers.devices import eds_path, object_dictionary
-from drivers.emcy import EmcyLog, FaultRecord, read_fault_record
+from drivers.emcy import EMCY_BASE, EmcyLog, FaultRecord, read_fault_record
 from drivers.errors import StaleDataError
 from drivers.protocol import Codec, MessageSpec, find_heartbeat
 from drivers.scaling import DriveScaling, Scaling, UnreadDriveScaling
@@ -199,9 +199,7 @@ class Rig:
         self._next_heartbeat = 0.0
         self._started_at = -1.0  # bench time of the last NMT start
         self.commissioned: dict[str, Commissioned] = {}
-        self.guards: dict[
-            int, NodeGuard
-        ] = {}  # by guard answer id (0x700 + node): the nodes the bench guards
+        self.guards = {}  # by guard answer id (0x700 + node): the nodes the bench guards
         self.supervision_confirmed = False  # every drive's comm-loss supervision written and read back
         self.sync_response_timeouts = 0
         self.bus_load = BusLoad()  # everything sent and heard, unknown ids included
@@ -376,8 +374,37 @@ class Rig:
                 waiting.discard(msg.arbitration_id)
         return count + self._drain(now)
 
+    @property
+    def guards(self) -> dict[int, NodeGuard]:
+        """The nodes the bench guards, by guard answer id (0x700 + node)."""
+        return self._guards
+
+    @guards.setter
+    def guards(self, guards: dict[int, NodeGuard]) -> None:
+        self._guards = guards
+        self._plain_ids = self._ids_for_the_inbox_alone()  # a guard answer takes the long path
+
+    def _ids_for_the_inbox_alone(self) -> frozenset[int]:
+        """The ids whose data frames only the inbox takes (no EMCY, no echo of ours, no guard answer): nearly
+        every frame of a period, on :meth:`_take`'s short path."""
+        listened = (spec.frame_id for spec in self.codec.messages if BENCH in spec.receivers)
+        return frozenset(
+            ident
+            for ident in listened
+            if not EMCY_BASE < ident <= EMCY_BASE + 0x7F
+            and ident not in self._own_ids
+            and ident not in self._guards
+        )
+
     def _take(self, msg: can.Message, now: float) -> int:
         """One received frame: error frame, then EMCY (each may trip), then own echoes, SDO answers, the inbox."""
+        if msg.arbitration_id in self._plain_ids and not (
+            msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id
+        ):  # what the long path below does with such a frame, without its checks
+            rx_time = self.frame_time.rx_time(msg, now)
+            self._traced(msg, now)
+            self.inbox.feed(msg, rx_time)
+            return 1
         if msg.is_error_frame:
             self._traced(msg, now)
             if (detail := self.bus_errors.take(msg, now)) is not None and self.trip is None:
