@@ -331,8 +331,10 @@ TWO_LONG_RUNS = (
 
 
 def _workers(bench: psutil.Process) -> list[psutil.Process]:
-    """The bench's pool workers (not multiprocessing's resource tracker)."""
-    return [p for p in bench.children() if "spawn_main" in " ".join(p.cmdline())]
+    """The bench's pool workers: forked, with its command line (not multiprocessing's resource tracker, not the
+    trace converter), or spawned."""
+    own = bench.cmdline()
+    return [p for p in bench.children() if p.cmdline() == own or "spawn_main" in " ".join(p.cmdline())]
 
 
 def _alive(process: psutil.Process) -> bool:

@@ -178,9 +178,9 @@ def _failed(
 _reporting: dict[str, Any] = {}
 
 
-def _init_reporting_worker(event: Any, reason: Any, reached: Any) -> None:
+def _init_reporting_worker(event: Any, reason: Any, reached: Any, life: tuple[int, int] | None) -> None:
     """:func:`pool_worker.init_run_worker`, and where this worker tells the parent how far its run got."""
-    pool_worker.init_run_worker(event, reason)
+    pool_worker.init_run_worker(event, reason, life)
     _reporting["reached"] = reached
 
 
@@ -225,7 +225,9 @@ def warm_numba(run: PlannedRun) -> None:
 
 
 class LocalPool:
-    """``--jobs N``: N worker processes (spawned: no fork of a process with threads)."""
+    """``--jobs N``: N worker processes, forked from the bench when it runs no other thread (then each starts with
+    the bench's imports and its compiled plant, where a spawned one spends ≈2.7 CPU s on them: a tenth of the
+    ``paper`` campaign), else spawned (no fork of a process with threads)."""
 
     def __init__(self, jobs: int) -> None:
         self.jobs = jobs
@@ -246,7 +248,9 @@ class LocalPool:
         if not plan:
             return
         warm_numba(plan[0])
-        context = mp.get_context("spawn")
+        forked = threading.active_count() == 1
+        context = mp.get_context("fork" if forked else "spawn")
+        life = os.pipe() if forked else None  # see pool_worker.exit_with_parent
         event = context.Event()
         reason: Any = context.Array(
             "c", 256
@@ -257,7 +261,10 @@ class LocalPool:
             "d", max(run.index for run in plan) + 1, lock=False
         )  # written by one worker each
         executor = cf.ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_reporting_worker, initargs=(event, reason, reached)
+            workers,
+            mp_context=context,
+            initializer=_init_reporting_worker,
+            initargs=(event, reason, reached, life),
         )
         try:
             futures = {
@@ -284,6 +291,8 @@ class LocalPool:
         finally:
             event.set()
             executor.shutdown(wait=True, cancel_futures=True)
+            for end in life or ():
+                os.close(end)
 
 
 def _hand_over(

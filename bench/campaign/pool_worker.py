@@ -33,7 +33,9 @@ _parent_gone = threading.Event()
 running_task = threading.Lock()  # held while a task runs: the parent's death waits for it (bounded)
 
 
-def exit_with_parent(before_exit: Callable[[], None] | None = None) -> None:
+def exit_with_parent(
+    before_exit: Callable[[], None] | None = None, life: tuple[int, int] | None = None
+) -> None:
     """Make this pool worker exit when the process that started it ends, however it ends (a SIGKILL, an OOM kill,
     a closed terminal): it ignores SIGTERM and would otherwise wait on its task queue for ever, with PPID 1.
 
@@ -44,13 +46,23 @@ def exit_with_parent(before_exit: Callable[[], None] | None = None) -> None:
     worker ends (concurrent.futures starts workers from whichever thread calls ``submit``, or from its manager
     thread), and kills at once, mid-row. Not polling ``os.getppid()``: a poll, and under a subreaper the new
     parent is no fixed pid. ``before_exit`` runs first, in that thread (it must return in bounded time).
+
+    A forked worker watches ``life`` instead, the (read, write) ends of a pipe its pool made for this: a forked
+    process inherits every descriptor of its parent, so a worker forked later would hold the parent's end of an
+    earlier worker's sentinel and keep that one from waking until it ended itself. Each worker closes its copy
+    of ``life``'s write end first; then only the bench holds one.
     """
-    parent = mp.parent_process()
-    if parent is None:  # not a multiprocessing child: nothing to watch
+    if life is not None:
+        read, write = life
+        os.close(write)
+        sentinel = read
+    elif (parent := mp.parent_process()) is not None:
+        sentinel = parent.sentinel
+    else:  # not a multiprocessing child: nothing to watch
         return
 
     def watch() -> None:
-        multiprocessing.connection.wait([parent.sentinel])
+        multiprocessing.connection.wait([sentinel])
         if before_exit is not None:
             before_exit()
         os._exit(1)
@@ -65,16 +77,16 @@ def _stop_the_run_and_wait() -> None:
         running_task.release()
 
 
-def init_run_worker(event: Any, reason: Any) -> None:
+def init_run_worker(event: Any, reason: Any, life: tuple[int, int] | None = None) -> None:
     """A ``--jobs`` worker: deaf to Ctrl-C and SIGTERM (a terminal signals the whole process group; the parent
     stops the runs), one thread per run, the campaign's stop at hand, and an end with the parent (whose death
-    the running run takes as a stop)."""
+    the running run takes as a stop; ``life``: see :func:`exit_with_parent`)."""
     global _stop_event, _stop_reason  # per worker process, set once by the pool
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     os.environ.update(ONE_THREAD)
     _stop_event, _stop_reason = event, reason
-    exit_with_parent(_stop_the_run_and_wait)
+    exit_with_parent(_stop_the_run_and_wait, life)
 
 
 def stopped(timeout_s: float) -> str | None:

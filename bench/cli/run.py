@@ -157,8 +157,8 @@ def _positive_int(text: str) -> int:
     return value
 
 
-#: Without --jobs, a worker is started for every this many runs (up to the usable cores): a worker's start
-#: (spawn, imports, numba cache) costs about as much as a short run, so small campaigns stay serial.
+#: Without --jobs, a worker is started for every this many runs (up to the usable cores): a pool's start, its
+#: stop and the runs' trip back cost about as much as a short run, so small campaigns stay serial.
 RUNS_PER_DEFAULT_WORKER = 4
 
 
