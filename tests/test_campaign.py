@@ -17,6 +17,8 @@ from bench.campaign.load import load_campaign
 from bench.campaign.runner import run_campaign
 from bench.cli import main as bench_main
 from bench.config import load_station
+from bench.results.cantrace import read_trace
+from bench.results.mdf import mf4_frames
 from bench.results.recorder import read_signals
 from drivers.cia402 import State
 from drivers.protocol import Codec
@@ -178,9 +180,15 @@ def test_sigkill_leaves_a_readable_signals_file(tmp_path: Path) -> None:
     assert len(data["t_s"]) >= 2000
     assert set(data) >= {"t_s", "angle_deg", "power_w", "cmd_speed_rpm", "safety_flags"}
     assert (data["t_s"][1:] > data["t_s"][:-1]).all(), "rows are whole and in order"
-    frames = list(can.LogReader(str(signals.parent / "can.log")))
-    assert len(frames) > 5 * 2000
+    trace = read_trace(signals.parent / "can.rec")  # the binary trace, up to its last block
+    assert len(trace.records) > 5 * 2000
     assert json.loads((signals.parent / "meta.json").read_text())["outcome"] == "running"
+    # bench export makes the files the run's end would have made from it: the text trace and run.mf4
+    assert bench_main(["export", str(signals.parent), "--to", "log"]) == 0
+    frames = list(can.LogReader(str(signals.parent / "can.log")))
+    assert len(frames) == len(trace.records)
+    assert bench_main(["export", str(signals.parent), "--to", "mf4"]) == 0
+    assert len(list(mf4_frames(signals.parent / "run.mf4"))) == len(frames)
 
 
 def test_a_refused_campaign_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -15,6 +15,7 @@ import pytest
 from bench.campaign.load import load_campaign
 from bench.campaign.runner import run_campaign
 from bench.config import load_station
+from bench.results.cantrace import read_trace
 from bench.results.longrun import RingTraceRecorder
 from bench.results.recorder import read_signals
 from bench.results.schema import DRIVE_STATE_CODES
@@ -88,7 +89,7 @@ def test_a_mark_keeps_its_frames(tmp_path: Path) -> None:
             trace.mark(0.5, "operator")
         trace(can.Message(arbitration_id=0x080, timestamp=round(i * 1e-3, 6), is_extended_id=False))
     trace.close()
-    kept = [round(msg.timestamp, 6) for msg in can.LogReader(str(trace.log_path))]
+    kept = [round(msg.timestamp, 6) for msg in read_trace(trace.path).messages("can0")]
     expected = [round(i * 1e-3, 6) for i in range(1000) if i <= 10 or 490 <= i <= 510 or i >= 989]
     assert kept == expected
 
@@ -104,6 +105,6 @@ def test_sigusr1_is_an_operator_mark(tmp_path: Path) -> None:
     assert signal.getsignal(signal.SIGUSR1) is before  # given back
     (mark,) = [event for event in trace.events if event["reason"].startswith("operator")]
     assert 0.5 <= mark["t_s"] <= 0.503  # at the next frame or so
-    kept = {round(msg.timestamp, 6) for msg in can.LogReader(str(trace.log_path))}
+    kept = {round(msg.timestamp, 6) for msg in read_trace(trace.path).messages("can0")}
     assert {round(mark["t_s"] + k * 1e-3, 6) for k in range(-10, 11)} <= kept
     assert round(0.3, 6) not in kept

@@ -1,5 +1,6 @@
 """A run's MF4 (``trace: [log, mf4]``), read back with asammdf: frames, signals, attachments, the DBC decode;
-``bench export`` from it; the trace list of a station."""
+made from can.rec as it was from can.log; ``bench export`` from it and from a killed run's can.rec; the trace
+list of a station."""
 
 from __future__ import annotations
 
@@ -16,9 +17,10 @@ from bench.campaign.load import load_campaign
 from bench.campaign.runner import run_campaign
 from bench.cli import main
 from bench.config import load_station
-from bench.results.finish import finish_log
-from bench.results.mdf import MF4_NAME, mf4_frames
-from bench.results.recorder import TraceRecorder, read_signals
+from bench.results.cantrace import read_trace
+from bench.results.finish import finish_trace
+from bench.results.mdf import MF4_NAME, mf4_frames, read_log_groups, trace_groups
+from bench.results.recorder import TraceRecorder, convert_log, read_signals
 from bench.results.schema import column_unit
 
 
@@ -116,10 +118,10 @@ def test_bench_export_names_a_folder_without_a_trace(
 ) -> None:
     assert main(["export", str(tmp_path), "--to", "asc"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(tmp_path) in err[0] and "can.log" in err[0]
+    assert len(err) == 1 and str(tmp_path) in err[0] and "can.rec" in err[0] and "can.log" in err[0]
 
 
-def test_an_mf4_only_trace_leaves_the_mf4_and_no_log(tmp_path: Path) -> None:
+def test_an_mf4_only_trace_leaves_the_mf4_alone(tmp_path: Path) -> None:
     trace = TraceRecorder(tmp_path, ("mf4",), "can0")
     sent = [
         can.Message(arbitration_id=0x181, data=bytes([i, 1, 2]), timestamp=round(i * 1e-3, 6))
@@ -128,22 +130,21 @@ def test_an_mf4_only_trace_leaves_the_mf4_and_no_log(tmp_path: Path) -> None:
     for msg in sent:
         trace(msg)
     trace.close()
-    assert (tmp_path / "can.log").is_file()  # the text trace while the run goes on: readable if it is killed
-    finish_log(trace.log_path, trace.converted_paths, trace.started_epoch, trace.removed_paths)
-    assert not (tmp_path / "can.log").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["can.rec"]  # the trace while the run goes on
+    finish_trace(trace.path, trace.converted_paths, trace.started_epoch, trace.removed_paths, trace.channel)
     assert sorted(p.name for p in tmp_path.iterdir()) == [MF4_NAME]
     back = list(mf4_frames(tmp_path / MF4_NAME))
     assert [(m.timestamp, bytes(m.data)) for m in back] == [(m.timestamp, bytes(m.data)) for m in sent]
 
 
-def test_a_failed_mf4_keeps_the_log_and_leaves_no_part(tmp_path: Path) -> None:
-    (tmp_path / "can.log").write_text("(0.000000) can0 181#00 R\n")
+def test_a_failed_conversion_keeps_can_rec_and_leaves_no_part(tmp_path: Path) -> None:
+    trace = TraceRecorder(tmp_path, ("log", "mf4"), "can0", keep_signals=False)
+    trace(can.Message(arbitration_id=0x181, data=b"\x00", timestamp=0.0, is_extended_id=False))
+    trace.close()
     (tmp_path / "signals.csv").write_text("t_s,angle_deg\n0,1\n0.001\n")  # a short row: loadtxt refuses it
     with pytest.raises(ValueError):
-        finish_log(
-            tmp_path / "can.log", [tmp_path / MF4_NAME], 0.0, [tmp_path / "can.log", tmp_path / "signals.csv"]
-        )
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["can.log", "signals.csv"]
+        finish_trace(trace.path, trace.converted_paths, 0.0, trace.removed_paths, trace.channel)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["can.rec", "signals.csv"]  # can.log made, then gone
 
 
 @pytest.mark.parametrize(
@@ -192,7 +193,7 @@ def test_bench_replay_reads_the_mf4_as_it_reads_can_log(run_dir: Path, tmp_path:
     assert (tmp_path / "mf4.csv").read_bytes() == (tmp_path / "log.csv").read_bytes()
 
 
-def test_the_converter_worker_makes_the_mf4_and_drops_the_log(tmp_path: Path) -> None:
+def test_the_converter_worker_makes_the_mf4_and_drops_can_rec(tmp_path: Path) -> None:
     from bench.results.recorder import TraceConverter
 
     trace = TraceRecorder(tmp_path, ("mf4",), "can0")
@@ -217,5 +218,60 @@ def test_an_mf4_is_not_made_from_an_mf4(
     folder.mkdir()
     (folder / MF4_NAME).write_bytes((run_dir / MF4_NAME).read_bytes())
     assert main(["export", str(folder), "--to", "mf4", "--out", str(tmp_path / "again.mf4")]) == 2
-    assert "no can.log to make an MF4 from" in capsys.readouterr().err
+    assert "no can.rec or can.log to make an MF4 from" in capsys.readouterr().err
     assert not (tmp_path / "again.mf4").exists()
+
+
+def test_run_mf4_from_can_rec_is_the_one_from_the_can_log_the_loop_wrote(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    """The converter's vectorised bus-logging groups are python-can's reading of the text, record for record
+    (error, remote and CAN FD frames among them), so run.mf4 is what it was when the loop wrote can.log."""
+    frames = list(can.LogReader(str(run_dir / "can.log")))[:3000]
+    frames[100:100] = [
+        can.Message(timestamp=frames[99].timestamp, is_error_frame=True, arbitration_id=0x80, data=bytes(8)),
+        can.Message(timestamp=frames[99].timestamp, is_error_frame=True, arbitration_id=0x04, data=bytes(8)),
+        can.Message(timestamp=frames[99].timestamp, arbitration_id=0x123, is_remote_frame=True, dlc=2),
+        can.Message(timestamp=frames[99].timestamp, arbitration_id=0x12, is_fd=True, data=bytes(range(20))),
+        can.Message(timestamp=frames[99].timestamp, arbitration_id=0x1234, is_extended_id=True, data=b"\x01"),
+    ]
+    trace = TraceRecorder(tmp_path, ("mf4",), "vcan0")
+    for msg in frames:
+        trace(msg)
+    trace.close()
+    convert_log(trace.path, tmp_path / "can.log", channel="vcan0")
+    from_rec = trace_groups(read_trace(trace.path), "vcan0")
+    for name, logged in read_log_groups(tmp_path / "can.log").items():
+        stamps, records = from_rec[name]
+        assert stamps.tobytes() == np.asarray(logged.stamps, dtype="<f8").tobytes()
+        assert records.tobytes() == logged.records(name).tobytes() and len(records)
+
+
+def test_bench_export_recovers_a_killed_runs_files_from_can_rec(run_dir: Path, tmp_path: Path) -> None:
+    """A killed run leaves can.rec (its last record perhaps cut short): ``bench export`` makes its can.log and
+    run.mf4 from it, as the run's end would have, and says what the kill cut off."""
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    for name in ("meta.json", "signals.csv"):
+        (killed / name).write_bytes((run_dir / name).read_bytes())
+    trace = TraceRecorder(killed, ("log", "mf4"), "rudder-bench")
+    logged = list(can.LogReader(str(run_dir / "can.log")))
+    for msg in logged:
+        trace(msg)
+    trace.close()
+    with (killed / "can.rec").open("ab") as file:
+        file.write(bytes(10))  # a record the kill cut short
+    assert main(["export", str(killed), "--to", "log"]) == 0
+    assert (killed / "can.log").read_bytes() == (run_dir / "can.log").read_bytes()
+    assert main(["export", str(killed), "--to", "mf4"]) == 0
+    again = list(mf4_frames(killed / MF4_NAME))
+    assert [(m.timestamp, bytes(m.data)) for m in again] == [(m.timestamp, bytes(m.data)) for m in logged]
+    assert read_signals(killed / "signals.csv")["t_s"].size > 0
+
+
+def test_a_broken_can_rec_is_one_line_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "can.rec").write_bytes(b"(0.000000) can0 181#00 R\n" * 3)
+    assert main(["export", str(tmp_path), "--to", "log"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path / "can.rec") in err[0]
+    assert not (tmp_path / "can.log").exists()

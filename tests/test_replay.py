@@ -14,7 +14,7 @@ import pytest
 
 from bench.cli import main as bench_main
 from bench.config import STATIONS_DIR
-from bench.results.recorder import read_signals
+from bench.results.recorder import TraceRecorder, read_signals
 from bench.results.schema import BASE_COLUMNS, WIRE_COLUMNS
 
 
@@ -99,3 +99,21 @@ def test_a_broken_trace_is_named_by_its_line_and_leaves_no_csv(
     assert list(out.parent.iterdir()) == []
     assert bench_main(["replay", str(good), "--out", str(out)]) == 0
     assert list(out.parent.iterdir()) == [out] and len(read_signals(out)["t_s"]) > 100
+
+
+def test_replay_reads_a_killed_runs_can_rec_as_its_can_log(
+    quick_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A killed run keeps only can.rec: replay reads it as it reads the can.log made from it, and a last record
+    cut short by the kill is a note, not an error."""
+    run = quick_run / "step_pos" / "pid" / "realistic"
+    trace = TraceRecorder(tmp_path, ("log",), "rudder-bench")
+    for msg in can.LogReader(str(run / "can.log")):
+        trace(msg)
+    trace.close()
+    with trace.path.open("ab") as file:
+        file.write(bytes(7))
+    assert bench_main(["replay", str(trace.path), "--out", str(tmp_path / "rec.csv")]) == 0
+    assert "a last record cut short (7 of 24 bytes) left out" in capsys.readouterr().out
+    assert bench_main(["replay", str(run / "can.log"), "--out", str(tmp_path / "log.csv")]) == 0
+    assert (tmp_path / "rec.csv").read_bytes() == (tmp_path / "log.csv").read_bytes()

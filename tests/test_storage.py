@@ -17,7 +17,7 @@ from bench.campaign.load import load_campaign
 from bench.campaign.runner import run_campaign
 from bench.config import load_station
 from bench.results.export import export_run
-from bench.results.finish import finish_log
+from bench.results.finish import finish_trace
 from bench.results.mdf import MF4_NAME, mf4_frames
 from bench.results.recorder import SignalRecorder, TraceRecorder, has_signals, read_signals
 
@@ -81,7 +81,8 @@ def test_export_from_run_mf4_alone_is_the_runs_own_text_trace_byte_for_byte(
         alone.mkdir()
         for name in (MF4_NAME, "meta.json"):
             shutil.copy(folder / name, alone / name)
-        written = export_run(alone, fmt)
+        written, note = export_run(alone, fmt)
+        assert note is None
         assert written.read_bytes() == (folder / f"can.{fmt}").read_bytes(), written
         assert sorted(path.name for path in alone.iterdir()) == sorted([MF4_NAME, "meta.json", written.name])
 
@@ -97,12 +98,12 @@ def _recorded(tmp_path: Path, rows: int, keep_signals: bool) -> TraceRecorder:
     return trace
 
 
-def test_the_text_files_stay_until_run_mf4_is_complete_then_go(tmp_path: Path) -> None:
+def test_can_rec_and_signals_csv_stay_until_run_mf4_is_complete_then_go(tmp_path: Path) -> None:
     trace = _recorded(tmp_path, 250, keep_signals=False)
     written = read_signals(tmp_path / "signals.csv")
-    # a run killed here keeps both text files, readable
-    assert sorted(path.name for path in tmp_path.iterdir()) == ["can.log", "signals.csv"]
-    finish_log(trace.log_path, trace.converted_paths, trace.started_epoch, trace.removed_paths)
+    # a run killed here keeps its binary trace and signals.csv, readable
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["can.rec", "signals.csv"]
+    finish_trace(trace.path, trace.converted_paths, trace.started_epoch, trace.removed_paths, trace.channel)
     assert sorted(path.name for path in tmp_path.iterdir()) == [MF4_NAME]
     assert has_signals(tmp_path)
     back = read_signals(tmp_path / "signals.csv")
@@ -117,7 +118,9 @@ def test_signals_csv_asked_for_or_without_rows_stays(tmp_path: Path) -> None:
     empty.mkdir()
     for folder, rows, keep in ((kept, 10, True), (empty, 0, False)):
         trace = _recorded(folder, rows, keep_signals=keep)
-        finish_log(trace.log_path, trace.converted_paths, trace.started_epoch, trace.removed_paths)
+        finish_trace(
+            trace.path, trace.converted_paths, trace.started_epoch, trace.removed_paths, trace.channel
+        )
         assert sorted(path.name for path in folder.iterdir()) == [MF4_NAME, "signals.csv"], folder
 
 

@@ -11,7 +11,7 @@ from bench.errors import BenchError
 
 #: What a campaign writes: at the top of its folder, and in each run folder.
 CAMPAIGN_FILES = ("summary.json", "summary.md", "report.html")
-RUN_FILES = ("meta.json", "signals.csv", "can.log", "can.asc", "can.blf", "run.mf4", "replay.csv")
+RUN_FILES = ("meta.json", "signals.csv", "can.rec", "can.log", "can.asc", "can.blf", "run.mf4", "replay.csv")
 
 
 def run_dir_for(out: Path, test: str, controller: str, preset: str, repeat: int, repeats: int) -> Path:

@@ -38,7 +38,7 @@ from bench.campaign.progress import Progress, RunLabel
 from bench.campaign.run import PlannedRun, RunFailed, RunHooks, RunSetup, error_record, execute_run
 from bench.config import CampaignConfig, StationConfig
 from bench.errors import BenchError
-from bench.results.finish import finish_log
+from bench.results.finish import finish_trace
 from bench.results.recorder import TraceConverter, TraceRecorder
 from bench.results.records import RunRecord
 from bench.rig.loop import StopRequest, one_line_error
@@ -75,12 +75,12 @@ class InlineConverter(TraceConverter):
         if not trace.converted_paths:
             return
         try:
-            finish_log(trace.log_path, trace.converted_paths, trace.started_epoch, trace.removed_paths)
-        except Exception as error:  # noqa: BLE001 - one bad log leaves can.log and a line, as TraceConverter does
-            names = ", ".join(path.name for path in trace.converted_paths)
-            self.failures.append(
-                f"{trace.log_path}: not converted to {names} ({type(error).__name__}: {error})"
+            finish_trace(
+                trace.path, trace.converted_paths, trace.started_epoch, trace.removed_paths, trace.channel
             )
+        except Exception as error:  # noqa: BLE001 - one bad trace leaves can.rec and a line, as TraceConverter does
+            names = ", ".join(path.name for path in trace.converted_paths)
+            self.failures.append(f"{trace.path}: not converted to {names} ({type(error).__name__}: {error})")
 
     def wait(self) -> list[str]:
         failures, self.failures = self.failures, []

@@ -22,7 +22,7 @@ def add_parser(sub: Subparsers) -> None:
     """``replay`` and ``compare`` on the ``bench`` parser's subparsers."""
     trace = sub.add_parser(
         "replay",
-        help="decode a recorded raw log (can.log/.asc/.blf, run.mf4) back into signals.csv's "
+        help="decode a recorded raw trace (can.rec, can.log/.asc/.blf, run.mf4) back into signals.csv's "
         "wire columns (not reference, error, unquantised cmd_*, phase, flags, drive_state, internals)",
     )
     trace.add_argument("log", type=Path)
@@ -39,10 +39,10 @@ def add_parser(sub: Subparsers) -> None:
 
     export = sub.add_parser(
         "export",
-        help="write a run's raw trace in another format afterwards, from its run.mf4 or can.log",
+        help="write a run's raw trace in another format afterwards, from its can.rec, run.mf4 or can.log",
     )
     export.add_argument(
-        "run_dir", type=Path, metavar="RUN_DIR", help="a run folder (with run.mf4 or can.log)"
+        "run_dir", type=Path, metavar="RUN_DIR", help="a run folder (with can.rec, run.mf4 or can.log)"
     )
     export.add_argument(
         "--to",
@@ -110,12 +110,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
     codec = make_codec(station)
     out = args.out or log.with_name("replay.csv")
     replayed = replay(log, out, codec, BenchUnits.for_devices(codec, station.devices, station.base_dir))
+    if replayed.note:
+        print(f"note: {replayed.note}")
     print(f"replayed {log}: {replayed.rows} periods, rx {replayed.rx} -> {out}")
     return EXIT_OK
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    target = export_run(args.run_dir, args.to, args.out)
+    target, note = export_run(args.run_dir, args.to, args.out)
+    if note:
+        print(f"note: {note}")
     print(f"exported {args.run_dir} -> {target}")
     return EXIT_OK
 

@@ -16,14 +16,15 @@ import bisect
 import math
 import signal
 import threading
-from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
 from bench.config import RecordingSpec
+from bench.results.cantrace import RECORD, frame_count
 from bench.results.recorder import SignalRecorder, TraceRecorder
 from bench.results.schema import Phase
 
@@ -88,16 +89,17 @@ class DecimatedSignalRecorder(SignalRecorder):
 
 
 class RingTraceRecorder(TraceRecorder):
-    """The raw trace of a long run: only the frames within ``ring_s`` of an event reach can.log.
+    """The raw trace of a long run: only the frames within ``ring_s`` of an event reach can.rec.
 
     An operator marks a moment with ``kill -USR1 <bench pid>`` (serial runs: the recorder of the bench's main
     thread takes SIGUSR1 while it records, and gives it back at close): the mark is taken at the next frame.
+    Each block of records waits in the ring until ``ring_s`` past it, then is kept or dropped as a whole array.
     """
 
     def __init__(self, directory: Path, fmt: str | Sequence[str], channel: str, ring_s: float, **kwargs: Any):
         super().__init__(directory, fmt, channel, **kwargs)
         self.ring_s = ring_s
-        self._ring: deque[tuple[float, str]] = deque()
+        self._ring = np.zeros(0, RECORD)  # records not decided yet, in write order
         self._event_times: list[float] = []
         self.events: list[dict[str, Any]] = []
         self.dropped = 0
@@ -129,20 +131,25 @@ class RingTraceRecorder(TraceRecorder):
             self.mark(msg.timestamp, f"EMCY 0x{msg.arbitration_id:03X} {bytes(msg.data[:2])[::-1].hex()}")
         super().__call__(msg)
 
-    def _keep(self, stamp: float, line: str) -> None:
-        self._ring.append((stamp, line))
-        self._settle(stamp - self.ring_s)
+    def _keep(self, records: np.ndarray) -> np.ndarray:
+        self._ring = np.concatenate([self._ring, records])
+        return self._settle(float(records["t"][-1]) - self.ring_s)
 
-    def _settle(self, upto: float) -> None:
-        """Decide every frame stamped before ``upto``: kept if an event lies within ring_s of it."""
-        ring, events, span = self._ring, self._event_times, self.ring_s
-        while ring and ring[0][0] < upto:
-            stamp, line = ring.popleft()
-            near = bisect.bisect_left(events, stamp - span)
-            if near < len(events) and events[near] <= stamp + span:
-                self._lines.append(line)
-            else:
-                self.dropped += 1
+    def _settle(self, upto: float) -> np.ndarray:
+        """Decide the ring's records up to the first stamped at or after ``upto``: those with an event within
+        ring_s of them are returned to be written, the others dropped."""
+        ring, span = self._ring, self.ring_s
+        later = ring["t"] >= upto
+        count = int(np.argmax(later)) if later.any() else len(ring)
+        decided, self._ring = ring[:count], ring[count:]
+        events = np.asarray(self._event_times, dtype=np.float64)
+        stamps = decided["t"]
+        near = np.searchsorted(events, stamps - span, side="left")
+        kept = near < len(events)
+        kept[kept] = events[near[kept]] <= stamps[kept] + span
+        self.dropped += frame_count(decided[~kept])
+        written: np.ndarray = decided[kept]
+        return written
 
     def close(self) -> None:
         if self._previous_handler is not None:
@@ -151,10 +158,10 @@ class RingTraceRecorder(TraceRecorder):
         if self._file.closed:
             return
         self._release(math.inf)
-        if self._ring:
-            self.mark(self._ring[-1][0], "end")
-        self._settle(math.inf)
         self.flush()
+        if len(self._ring):
+            self.mark(float(self._ring["t"][-1]), "end")
+        self._append(self._settle(math.inf))
         self._file.close()
 
     def summary(self) -> dict[str, Any]:

@@ -1,13 +1,14 @@
 """A run as one ASAM MDF4 file (``run.mf4``): the raw frames, the signals with their units, the DBC,
 station and campaign attached.
 
-Made when the run has ended, from the files already on disk (``signals.csv`` and ``can.log``), in the
-trace converter's process, so nothing of it sits on the control path and a killed run keeps its text
-files; the MF4 is written to ``run.mf4.part`` and renamed, so it is complete or absent. The raw frames
+Made when the run has ended, from the files already on disk (``signals.csv`` and the loop's binary trace
+``can.rec``, or a ``can.log``), in the trace converter's process, so nothing of it sits on the control path
+and a killed run keeps its files; the MF4 is written to ``run.mf4.part`` and renamed, so it is complete or absent. The raw frames
 are ASAM bus-logging groups laid out as python-can's ``MF4Writer`` lays them out (``CAN_DataFrame``,
 ``CAN_ErrorFrame``, ``CAN_RemoteFrame``, with ``Dir`` 0 received and 1 sent), so asammdf, CANape and
 python-can's ``MF4Reader`` read them and ``MDF.extract_bus_logging`` decodes them with the attached DBC.
-Times are bench time (from the first SYNC, as in signals.csv and can.log); the header holds the start.
+Times are bench time (from the first SYNC, as in signals.csv), to the microsecond as can.log writes them; the
+header holds the start.
 """
 
 from __future__ import annotations
@@ -25,6 +26,18 @@ from typing import Any
 import can
 import numpy as np
 
+from bench.results.cantrace import (
+    ERR_FLAG,
+    FD,
+    RTR_FLAG,
+    RX,
+    TRACE_NAME,
+    Trace,
+    candump_line,
+    read_candump,
+    read_trace,
+    text_stamps,
+)
 from bench.results.recorder import read_signals
 from bench.results.schema import column_unit
 
@@ -111,23 +124,69 @@ def read_log_groups(log: Path) -> dict[str, _Frames]:
     return groups
 
 
-def _add_message(groups: dict[str, _Frames], msg: can.Message) -> None:
-    """A frame python-can read (error, remote, FD): into its group as MF4Writer would put it."""
+def trace_groups(trace: Trace, channel: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """A ``can.rec`` as the three bus-logging groups (stamps, records), exactly as :func:`read_log_groups` reads
+    the can.log made from it, the plain data frames without Python per frame.
+
+    The stamps are the candump text's, to the microsecond; error, remote and FD frames (rare) go through
+    their candump line and python-can's reader, as a can.log's do.
+    """
+    records = trace.records
+    ident, flags = records["id"], records["flags"]
+    stamps = text_stamps(records["t"])
+    rare = np.flatnonzero((ident & (RTR_FLAG | ERR_FLAG) != 0) | (flags & FD != 0))
+    others = {name: _Frames() for name in _GROUPS}
+    placed: dict[str, list[int]] = {name: [] for name in _GROUPS}
+    for index in rare.tolist():
+        line = candump_line(trace.message(index, channel), channel)
+        for msg in read_candump([line]):
+            placed[_add_message(others, msg)].append(index)
+    plain = np.ones(len(records), dtype=bool)
+    plain[rare] = False
+    groups = {}
+    for name in _GROUPS:
+        rows = np.flatnonzero(plain) if name == "CAN_DataFrame" else np.zeros(0, dtype=np.int64)
+        extra = np.asarray(placed[name], dtype=np.int64)
+        order = np.concatenate([rows, extra])
+        group = np.zeros(len(order), dtype=_frame_dtype(name))
+        group_stamps = stamps[order]
+        if len(rows):
+            chosen, head = records[rows], group[: len(rows)]
+            head[f"{name}.BusChannel"] = can.util.channel2int(channel) or 0
+            head[f"{name}.ID"] = chosen["id"] & _ID_MASK
+            head[f"{name}.IDE"] = chosen["id"] >> 31
+            head[f"{name}.DLC"] = head[f"{name}.DataLength"] = chosen["len"]
+            payload = chosen["data"] * (np.arange(8) < chosen["len"][:, None])  # zero after the length
+            head[f"{name}.DataBytes"][:, :8] = payload
+            head[f"{name}.Dir"] = 1 - (chosen["flags"] & RX)
+        if len(extra):
+            group[len(rows) :] = others[name].records(name)
+            group_stamps[len(rows) :] = others[name].stamps
+            sort = np.argsort(order, kind="stable")  # the file's order, as a can.log read keeps it
+            group, group_stamps = group[sort], group_stamps[sort]
+        groups[name] = (group_stamps, group)
+    return groups
+
+
+def _add_message(groups: dict[str, _Frames], msg: can.Message) -> str:
+    """A frame python-can read (error, remote, FD): into its group as MF4Writer would put it; the group's name."""
     channel = can.util.channel2int(msg.channel) or 0
     direction = 0 if msg.is_rx else 1
     ide = int(msg.is_extended_id)
     if msg.is_error_frame:
         row = (channel, msg.arbitration_id & _ID_MASK, ide, msg.dlc, bytes(msg.data), direction, 0, 0, 0)
         groups["CAN_ErrorFrame"].add(msg.timestamp, row)
-    elif msg.is_remote_frame:
+        return "CAN_ErrorFrame"
+    if msg.is_remote_frame:
         groups["CAN_RemoteFrame"].add(
             msg.timestamp, (channel, msg.arbitration_id, ide, msg.dlc, b"", direction, 0, 0, 0)
         )
-    else:
-        fd = (1, int(msg.bitrate_switch), int(msg.error_state_indicator)) if msg.is_fd else (0, 0, 0)
-        dlc = can.util.len2dlc(msg.dlc) if msg.is_fd else msg.dlc
-        row = (channel, msg.arbitration_id, ide, dlc, bytes(msg.data), direction, *fd)
-        groups["CAN_DataFrame"].add(msg.timestamp, row)
+        return "CAN_RemoteFrame"
+    fd = (1, int(msg.bitrate_switch), int(msg.error_state_indicator)) if msg.is_fd else (0, 0, 0)
+    dlc = can.util.len2dlc(msg.dlc) if msg.is_fd else msg.dlc
+    row = (channel, msg.arbitration_id, ide, dlc, bytes(msg.data), direction, *fd)
+    groups["CAN_DataFrame"].add(msg.timestamp, row)
+    return "CAN_DataFrame"
 
 
 @dataclass(frozen=True)
@@ -142,6 +201,12 @@ def run_meta(run_dir: Path) -> dict[str, Any]:
     """The run's meta.json, or nothing for a trace recorded outside a campaign."""
     path = run_dir / "meta.json"
     return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+
+
+def run_channel(run_dir: Path) -> str:
+    """The candump channel name the run's bus had (``can0`` when meta.json does not say)."""
+    channel = run_meta(run_dir).get("station", {}).get("bus", {}).get("channel")
+    return str(channel) if channel else "can0"
 
 
 def run_attachments(run_dir: Path) -> list[Attachment]:
@@ -159,8 +224,11 @@ def run_attachments(run_dir: Path) -> list[Attachment]:
     return attached
 
 
-def write_run_mf4(run_dir: Path, log: Path | None = None, target: Path | None = None) -> Path:
-    """``run_dir``'s ``run.mf4`` (or ``target``) from its signals.csv, can.log (``log``) and meta.json.
+def write_run_mf4(
+    run_dir: Path, trace: Path | None = None, target: Path | None = None, channel: str | None = None
+) -> Path:
+    """``run_dir``'s ``run.mf4`` (or ``target``) from its signals.csv, raw trace and meta.json: the trace is
+    ``trace`` (a can.rec on ``channel``, default the run's, or a can.log), else the run's can.rec or can.log.
 
     Written to ``<target>.part`` and renamed: an interrupted write leaves no MF4, never half of one.
     """
@@ -169,7 +237,8 @@ def write_run_mf4(run_dir: Path, log: Path | None = None, target: Path | None = 
     from asammdf.blocks.v4_constants import BUS_TYPE_CAN, SOURCE_BUS
 
     target = target or run_dir / MF4_NAME
-    log = log or run_dir / "can.log"
+    if trace is None:
+        trace = run_dir / TRACE_NAME if (run_dir / TRACE_NAME).is_file() else run_dir / "can.log"
     attachments = run_attachments(run_dir)
     dbc = next((item for item in attachments if item.name.lower().endswith(".dbc")), None)
     mdf = MDF(version="4.10")
@@ -182,13 +251,20 @@ def write_run_mf4(run_dir: Path, log: Path | None = None, target: Path | None = 
     for item in attachments:
         mdf.attach(item.data, item.name, hash_sum=md5(item.data).digest(), compression=True)
     source = SourceInformation(source_type=SOURCE_BUS, bus_type=BUS_TYPE_CAN)
-    if log.is_file():
-        for group, frames in read_log_groups(log).items():
+    if trace.is_file():
+        if trace.suffix == ".rec":
+            groups = trace_groups(read_trace(trace), channel or run_channel(run_dir))
+        else:
+            groups = {
+                name: (np.asarray(frames.stamps, dtype="<f8"), frames.records(name))
+                for name, frames in read_log_groups(trace).items()
+            }
+        for group, (stamps, records) in groups.items():
             mdf.append(
                 Signal(
                     name=group,
-                    samples=frames.records(group),
-                    timestamps=np.asarray(frames.stamps, dtype="<f8"),
+                    samples=records,
+                    timestamps=stamps,
                     attachment=(dbc.data, Path(dbc.name), md5(dbc.data).digest()) if dbc else None,
                     source=source,
                 )

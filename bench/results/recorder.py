@@ -1,20 +1,21 @@
-"""Crash-safe recording: signals as CSV flushed in blocks, the raw CAN trace in two formats.
+"""Crash-safe recording: signals as CSV flushed in blocks, the raw CAN trace as binary records (``can.rec``).
 
-A killed process leaves every block flushed so far readable (append-only text, no header to patch
-at the end). The raw trace goes through python-can's writers (ASC for CANalyzer/SavvyCAN, or BLF)
-and candump's ``.log`` (can-utils), written by a background thread from a queue, so disk I/O
-never sits on the control path; the thread's exception is re-raised at close.
+A killed process leaves every block flushed so far readable (append-only, no header to patch at the end).
+After the run a worker process makes the files the station asks for from ``can.rec``: candump's ``can.log``
+(can-utils), python-can's ASC (CANalyzer/SavvyCAN) or BLF, and the run's MF4, so neither text formatting nor
+conversion sits on the control path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import io
 import math
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -24,9 +25,19 @@ import numpy as np
 from can.io.canutils import CanutilsLogReader
 from can.util import channel2int
 
-CAN_ERR_FLAG = 0x20000000  # candump's error-frame bit in the id
-#: the files a run's trace is converted to after the run, by format name (``log`` is can.log itself)
-CONVERTED = {"asc": "can.asc", "blf": "can.blf", "mf4": "run.mf4"}
+from bench.results.cantrace import (
+    ERR_FLAG,
+    TRACE_NAME,
+    Frame,
+    candump_lines,
+    frame_count,
+    pack,
+    read_candump,
+    read_trace,
+)
+
+#: the files a run's trace is made into after the run, by format name (from can.rec)
+CONVERTED = {"log": "can.log", "asc": "can.asc", "blf": "can.blf", "mf4": "run.mf4"}
 SIGNALS_NAME = "signals.csv"
 
 
@@ -106,13 +117,14 @@ def read_mf4_signals(path: Path) -> dict[str, np.ndarray]:
 
 
 class TraceRecorder:
-    """The raw CAN trace: candump ``can.log`` appended in blocks, ``can.asc``/``can.blf`` after the run.
+    """The raw CAN trace: :mod:`bench.results.cantrace` records appended to ``can.rec`` in blocks; the files the
+    station asks for (can.log, ASC, BLF, run.mf4) are made from it after the run.
 
-    Formatting a candump line costs about 1 µs and a block write is one system call, so the trace
-    is written from the loop without a thread (a writer thread would compete for the GIL on every
-    frame). When the run ends, python-can's own ASCWriter/BLFWriter turn the log into the
-    CANalyzer/SavvyCAN formats; a killed run leaves ``can.log`` readable up to its last block,
-    and ``python -m bench.results.recorder can.log can.asc`` (or ``can.logconvert``) makes the ASC from it later.
+    A frame costs the loop one tuple of its fields (≈0.3 µs, where a candump line cost ≈2.5): a block is packed
+    with one ``struct`` call and numpy, and written with one system call, from the loop without a thread (a
+    writer thread would compete for the GIL on every frame). When the run ends a :class:`TraceConverter` makes
+    the station's files from ``can.rec`` and removes it; a killed run leaves ``can.rec`` readable up to its
+    last block, and ``bench export`` (or ``python -m bench.results.recorder can.rec can.log``) makes them later.
     """
 
     def __init__(
@@ -125,17 +137,17 @@ class TraceRecorder:
         keep_signals: bool = True,
     ) -> None:
         self.channel = channel
-        self.log_path = directory / "can.log"
+        self.path = directory / TRACE_NAME
         # a name (asc, blf, mf4) is that file beside can.log; a list is exactly those files (log: can.log)
         formats = (("log", fmt) if fmt in CONVERTED else ("log",)) if isinstance(fmt, str) else tuple(fmt)
         self.converted_paths = tuple(directory / CONVERTED[name] for name in formats if name in CONVERTED)
-        # what goes once every converted file is there: can.log unless asked for, and signals.csv when
-        # run.mf4 holds it too and the station did not ask to keep it (a killed run keeps both)
-        self.removed_paths = (() if "log" in formats else (self.log_path,)) + (
+        # what goes once every converted file is there: can.rec, and signals.csv when run.mf4 holds it too and
+        # the station did not ask to keep it (a killed run keeps both)
+        self.removed_paths = (self.path,) + (
             (directory / SIGNALS_NAME,) if "mf4" in formats and not keep_signals else ()
         )
-        self._file = self.log_path.open("w", encoding="ascii")
-        self._lines: list[str] = []
+        self._file = self.path.open("wb")
+        self._frames: list[Frame] = []
         self._block = block_frames
         self.frames = 0
         self.started_epoch = time.time()  # the ASC header's date (frame times are bench time, from 0)
@@ -144,9 +156,8 @@ class TraceRecorder:
             0  # frames written ahead of frames traced before them (their own stamps were earlier)
         )
         self.inversions = 0  # frames stamped before a frame already written: kept as stamped, out of order
-        self._window: list[tuple[float, int, str]] = []  # (stamp, trace order, candump line): a heap
+        self._window: list[tuple[float, int, Frame]] = []  # (stamp, trace order, frame): a heap
         self._traced = 0
-        self._around: dict[tuple[int, bool, bool], tuple[str, str]] = {}  # see _line
         self._newest = -math.inf
         self._written = -math.inf
 
@@ -156,49 +167,43 @@ class TraceRecorder:
         # after it. Frames wait up to reorder_window_s (a period or two) and are written in stamp order, so
         # the trace is the bus order and every frame keeps its own stamp.
         stamp = msg.timestamp
+        fields = (  # cantrace.frame(msg), inlined: this runs for every frame of a run
+            stamp,
+            msg.arbitration_id,
+            msg.is_extended_id,
+            msg.is_remote_frame,
+            msg.is_error_frame,
+            msg.is_rx,
+            msg.is_fd,
+            msg.bitrate_switch,
+            msg.error_state_indicator,
+            msg.dlc,
+            msg.data,
+        )
         if (
             not self.reorder_window_s
         ):  # lock-step: bench time, in order by construction; straight to the block
-            self._write(stamp, self._line(msg))
+            self._frames.append(fields)
         else:
             if stamp < self._newest:
                 self.reordered += 1
             self._newest = max(self._newest, stamp)
-            heapq.heappush(self._window, (stamp, self._traced, self._line(msg)))
+            heapq.heappush(self._window, (stamp, self._traced, fields))
             self._traced += 1
             self._release(self._newest - self.reorder_window_s)
-        if len(self._lines) >= self._block:
+        if len(self._frames) >= self._block:
             self.flush()
-
-    def _line(self, msg: can.Message) -> str:
-        """:func:`candump_line`, with the text around a plain data frame's payload kept per id and direction
-        (a trace has a dozen ids, and this runs for every frame of a run)."""
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
-            return candump_line(msg, self.channel)
-        key = (msg.arbitration_id, msg.is_extended_id, msg.is_rx)
-        around = self._around.get(key)
-        if around is None:
-            around = self._around[key] = _around_payload(msg, self.channel)
-        return f"({msg.timestamp:f}){around[0]}{msg.data.hex().upper()}{around[1]}"
 
     def _release(self, upto: float) -> None:
         """Move every frame stamped at or before ``upto`` from the window to the block, in stamp order."""
         window = self._window
         while window and window[0][0] <= upto:
-            stamp, _, line = heapq.heappop(window)
-            self._write(stamp, line)
+            self._frames.append(heapq.heappop(window)[2])
 
-    def _write(self, stamp: float, line: str) -> None:
-        """One line into the block; one stamped before a line already there is an inversion, kept as stamped."""
-        if stamp < self._written:
-            self.inversions += 1
-        else:
-            self._written = stamp
-        self._keep(stamp, line)
-
-    def _keep(self, stamp: float, line: str) -> None:
-        """A line in stamp order, to the block (a ring trace keeps only the lines near an event)."""
-        self._lines.append(line)
+    def _keep(self, records: np.ndarray) -> np.ndarray:
+        """The block's records, in stamp order, that go to the file (a ring trace keeps only those near an
+        event)."""
+        return records
 
     def summary(self) -> dict[str, Any]:
         """meta.json's ``trace``: the frames written, those written out of the order they were traced, and the
@@ -211,14 +216,26 @@ class TraceRecorder:
         }
 
     def flush(self) -> None:
-        if self._lines and not self._file.closed:
-            self._file.write("".join(self._lines))
+        """Pack the block, count the frames stamped before one already written (inversions, kept as stamped),
+        and append what :meth:`_keep` keeps to ``can.rec``."""
+        if not self._frames or self._file.closed:
+            return
+        records = pack(self._frames)
+        self._frames.clear()
+        stamps = records["t"]
+        before = np.maximum.accumulate(np.concatenate(([self._written], stamps[:-1])))
+        self.inversions += int(np.count_nonzero(stamps < before))
+        self._written = max(float(before[-1]), float(stamps[-1]))
+        self._append(self._keep(records))
+
+    def _append(self, records: np.ndarray) -> None:
+        if len(records):
+            self._file.write(records.tobytes())
             self._file.flush()
-            self.frames += len(self._lines)
-            self._lines.clear()
+            self.frames += frame_count(records)
 
     def close(self) -> None:
-        """Write the window, flush and close ``can.log`` (the ASC/BLF is made by a :class:`TraceConverter`)."""
+        """Write the window, flush and close ``can.rec`` (its files are made by a :class:`TraceConverter`)."""
         if self._file.closed:
             return
         self._release(math.inf)
@@ -227,10 +244,10 @@ class TraceRecorder:
 
 
 class TraceConverter:
-    """Turns finished ``can.log`` files into ASC/BLF in one worker process, off the control loop.
+    """Turns finished ``can.rec`` files into the station's trace files in one worker process, off the loop.
 
     The worker (``python -m bench.results.finish``, at low priority, started on the first job)
-    reads ``SRC<TAB>DST`` lines and converts with python-can's LogReader and ASCWriter/BLFWriter; one
+    reads one line per trace (:func:`_job`) and converts it (:func:`convert_log`, :mod:`bench.results.mdf`); one
     process for the whole campaign, so the start-up (≈0.4 s with python-can) is paid once. In
     lock-step campaigns it converts while the next runs go on; with a real-time clock every
     conversion waits for the end of the campaign (``defer``): a busy second core makes the loop and a
@@ -239,7 +256,7 @@ class TraceConverter:
     The worker runs in its own session and ignores SIGINT and SIGTERM: a Ctrl-C in a terminal
     signals the whole foreground process group, and it is the bench that decides to stop; the worker
     ends when its stdin closes. A job that
-    fails leaves ``can.log`` and no half-written ASC/BLF; :meth:`wait` says which, it never raises.
+    fails leaves ``can.rec`` and no half-written file; :meth:`wait` says which, it never raises.
     """
 
     def __init__(self, defer: bool = False) -> None:
@@ -285,77 +302,65 @@ class TraceConverter:
             answer = answers[index] if index < len(answers) else ""
             if answer == "ok":
                 continue
-            if trace.log_path.exists():  # gone: the worker removed it after its files were complete
+            if trace.path.exists():  # gone: the worker removed it after its files were complete
                 for path in trace.converted_paths:
-                    path.unlink(missing_ok=True)  # half a file is worse than none: can.log stays
+                    path.unlink(missing_ok=True)  # half a file is worse than none: can.rec stays
                     path.with_name(path.name + ".part").unlink(missing_ok=True)  # an MF4 cut short
             reason = (
                 answer.removeprefix("failed\t")
                 or (stderr.strip().splitlines() or ["the worker ended early"])[-1]
             )
             names = ", ".join(path.name for path in trace.converted_paths)
-            failures.append(f"{trace.log_path}: not converted to {names} ({reason})")
+            failures.append(f"{trace.path}: not converted to {names} ({reason})")
         self._worker, self._jobs = None, []
         return failures
 
 
 def _job(trace: TraceRecorder) -> str:
-    """The worker's line for one trace: ``SRC<TAB>STARTED<TAB>REMOVED<TAB>DST...``, REMOVED the names of the
-    run folder's files to remove after the conversion, comma-separated (empty: none)."""
+    """The worker's line for one trace: ``SRC<TAB>STARTED<TAB>CHANNEL<TAB>REMOVED<TAB>DST...``, REMOVED the names
+    of the run folder's files to remove after the conversion, comma-separated (empty: none)."""
     removed = ",".join(path.name for path in trace.removed_paths)
-    return "\t".join(
-        [str(trace.log_path), repr(trace.started_epoch), removed, *map(str, trace.converted_paths)]
-    )
+    fields = [str(trace.path), repr(trace.started_epoch), trace.channel, removed]
+    return "\t".join([*fields, *map(str, trace.converted_paths)])
 
 
-def candump_line(msg: can.Message, channel: str) -> str:
-    """One line as candump -L (and python-can's CanutilsLogWriter) writes it.
+def convert_log(source: Path, target: Path, started_epoch: float | None = None, channel: str = "can0") -> int:
+    """A raw trace (the loop's ``can.rec`` on ``channel``, or a candump ``can.log``) as candump text, ASC or BLF;
+    return the frame count.
 
-    An error frame keeps its classes and data as candump writes them (python-can's writer puts 0x080
-    for every class; its reader still takes a bus error 0x080 back as an error frame).
+    The can.log made from can.rec is the text the bench wrote before it recorded binary, byte for byte; ASC
+    and BLF are what python-can's reader and writers make of that text. Bench traces count time from 0; an
+    ASC file dates its trigger block from its first frame, so its frames are shifted to ``started_epoch``
+    (default: the source's modification time) for the header to say when the run was. The ASC lines stay
+    relative to that start, so they read back unchanged; BLF keeps the bench's times. ASC takes
+    :func:`_write_asc`'s fast path.
     """
-    if msg.is_error_frame:
-        return (
-            f"({msg.timestamp:f}) {channel} {0x20000000 | msg.arbitration_id:08X}#{msg.data.hex().upper()}\n"
-        )
-    ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
-    direction = "R" if msg.is_rx else "T"
-    if msg.is_remote_frame:
-        return f"({msg.timestamp:f}) {channel} {ident}#R {direction}\n"
-    if msg.is_fd:
-        flags = (1 if msg.bitrate_switch else 0) | (2 if msg.error_state_indicator else 0)
-        return f"({msg.timestamp:f}) {channel} {ident}##{flags:X}{msg.data.hex().upper()} {direction}\n"
-    return f"({msg.timestamp:f}) {channel} {ident}#{msg.data.hex().upper()} {direction}\n"
+    with contextlib.ExitStack() as stack:
+        if source.suffix == ".rec":
+            lines: Iterable[str] = candump_lines(read_trace(source), channel)
+        else:
+            lines = stack.enter_context(source.open(encoding="ascii"))
+        suffix = target.suffix.lower()
+        if suffix == ".asc":
+            return _write_asc(
+                lines, target, source.stat().st_mtime if started_epoch is None else started_epoch
+            )
+        count = 0
+        if suffix == ".log":
+            with target.open("w", encoding="ascii") as file:
+                for line in lines:
+                    file.write(line)
+                    count += 1
+            return count
+        with can.Logger(str(target)) as writer:
+            for msg in read_candump(lines):
+                writer.on_message_received(msg)
+                count += 1
+        return count
 
 
-def _around_payload(msg: can.Message, channel: str) -> tuple[str, str]:
-    """What :func:`candump_line` writes before a plain data frame's payload (after the time) and after it."""
-    ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
-    return f" {channel} {ident}#", f" {'R' if msg.is_rx else 'T'}\n"
-
-
-def convert_log(source: Path, target: Path, started_epoch: float | None = None) -> int:
-    """Rewrite a raw log in another format with python-can's reader and writer; return the frame count.
-
-    Bench traces count time from 0; an ASC file dates its trigger block from its first frame, so
-    its frames are shifted to ``started_epoch`` (default: the log's modification time) for the
-    header to say when the run was. The ASC lines stay relative to that start, so they read back
-    unchanged; BLF keeps the bench's times. ASC takes :func:`_write_asc`'s fast path.
-    """
-    if target.suffix.lower() == ".asc":
-        return _write_asc(
-            source, target, started_epoch if started_epoch is not None else source.stat().st_mtime
-        )
-    count = 0
-    with can.Logger(str(target)) as writer:
-        for msg in can.LogReader(str(source)):
-            writer.on_message_received(msg)
-            count += 1
-    return count
-
-
-def _write_asc(source: Path, target: Path, shift: float) -> int:
-    """can.log -> ASC exactly as python-can's LogReader and ASCWriter make it, ≈10x faster.
+def _write_asc(lines: Iterable[str], target: Path, shift: float) -> int:
+    """candump lines -> ASC exactly as python-can's LogReader and ASCWriter make it, ≈10x faster.
 
     The conversion is a large share of a lock-step run's CPU (python-can builds a Message and formats
     it field by field, ≈25 µs a frame), and in a parallel campaign it competes with the runs. Plain
@@ -367,7 +372,7 @@ def _write_asc(source: Path, target: Path, shift: float) -> int:
     # (channel, id, direction) -> the line's middle, or None for an error frame: a trace has a dozen ids
     middles: dict[tuple[str, str, str], str | None] = {}
     payloads: dict[str, str] = {}  # candump data -> the ASC's DLC and bytes
-    with _RunASCWriter(str(target), shift) as writer, source.open(encoding="ascii") as lines:
+    with _RunASCWriter(str(target), shift) as writer:
         write = writer.file.write
         for line in lines:
             fields = line.split()
@@ -421,7 +426,7 @@ def _asc_middle(key: tuple[str, str, str], channels: dict[str, int], default: in
     """What python-can's ASCWriter puts between the time and the DLC of a data frame; None for an error frame."""
     channel, ident, direction = key
     value = int(ident, 16)
-    if len(ident) > 3 and value & CAN_ERR_FLAG:
+    if len(ident) > 3 and value & ERR_FLAG:
         return None
     number = channels.get(channel)
     if number is None:
@@ -437,7 +442,11 @@ def _asc_channel(channel: str, default: int) -> int:
 
 
 if __name__ == "__main__":  # one conversion by hand
-    if len(sys.argv) == 3:
-        convert_log(Path(sys.argv[1]), Path(sys.argv[2]))
+    if len(sys.argv) in (3, 4):
+        convert_log(
+            Path(sys.argv[1]), Path(sys.argv[2]), channel=sys.argv[3] if len(sys.argv) == 4 else "can0"
+        )
     else:
-        raise SystemExit("usage: python -m bench.results.recorder SRC.log DST.asc|DST.blf")
+        raise SystemExit(
+            "usage: python -m bench.results.recorder SRC.rec|SRC.log DST.log|DST.asc|DST.blf [CHANNEL]"
+        )

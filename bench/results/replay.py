@@ -1,4 +1,4 @@
-"""A recorded raw trace (can.log, can.asc, can.blf, run.mf4) decoded back into signals.csv's wire columns
+"""A recorded raw trace (can.rec, can.log, can.asc, can.blf, run.mf4) decoded back into signals.csv's wire columns
 (``bench replay``).
 
 One row per SYNC period: the newest value of each signal (in bench units, read through the station's bindings
@@ -20,6 +20,7 @@ import can
 from can.io.blf import BLFParseError
 
 from bench.errors import BenchError
+from bench.results.cantrace import read_trace
 from bench.results.mdf import mf4_frames
 from bench.results.recorder import SignalRecorder
 from bench.results.schema import WIRE_COLUMNS
@@ -40,15 +41,17 @@ _DRIVE_SOURCES: dict[str, tuple[str, str]] = {
 #: What a trace gives per period besides t_s: every wire column, in signals.csv's order.
 _SIGNAL_COLUMNS = tuple(column for column in WIRE_COLUMNS if column != "t_s")
 REPLAY_COLUMNS = ("t_s", "sync_counter", *_SIGNAL_COLUMNS)
-TRACE_SUFFIXES = (".log", ".asc", ".blf", ".mf4")
+TRACE_SUFFIXES = (".rec", ".log", ".asc", ".blf", ".mf4")
 
 
 @dataclass(frozen=True)
 class Replayed:
-    """What a replay wrote: its periods (rows) and the receive counters of the trace's frames."""
+    """What a replay wrote: its periods (rows), the receive counters of the trace's frames, and the note on a
+    can.rec whose last record a kill cut short (else None)."""
 
     rows: int
     rx: dict[str, int]
+    note: str | None = None
 
 
 def check_trace(log: Path) -> None:
@@ -113,7 +116,7 @@ def replay(log: Path, out: Path, codec: Codec, units: BenchUnits) -> Replayed:
     finally:
         recorder.close()
         partial.unlink(missing_ok=True)
-    return Replayed(rows, inbox.stats.as_dict())
+    return Replayed(rows, inbox.stats.as_dict(), reader.note)
 
 
 class _TraceReader:
@@ -124,6 +127,7 @@ class _TraceReader:
         self.log = log
         self.line = 0
         self.frames = 0
+        self.note: str | None = None
 
     def __iter__(self) -> Iterator[can.Message]:
         suffix = self.log.suffix.lower()
@@ -132,8 +136,14 @@ class _TraceReader:
                 for self.frames, msg in enumerate(blf, 1):
                     yield msg
             return
-        if suffix == ".mf4":  # a run's MF4: its bus-logging frames, in bench time as can.log has them
-            for msg in mf4_frames(self.log):
+        if suffix in (".mf4", ".rec"):  # a run's MF4 or binary trace: in bench time as can.log has them
+            frames: Iterator[can.Message]
+            if suffix == ".rec":
+                trace = read_trace(self.log)
+                self.note, frames = trace.note, trace.messages("can0")
+            else:
+                frames = mf4_frames(self.log)
+            for msg in frames:
                 self.frames += 1
                 yield msg
             return
@@ -147,7 +157,7 @@ class _TraceReader:
             yield data.decode("utf-8")
 
     def where(self) -> str:
-        if self.log.suffix.lower() in (".blf", ".mf4"):
+        if self.log.suffix.lower() in (".blf", ".mf4", ".rec"):
             return f"{self.log}, after frame {self.frames}" if self.frames else str(self.log)
         return f"{self.log}, line {self.line}" if self.line else str(self.log)
 
