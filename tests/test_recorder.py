@@ -1,4 +1,4 @@
-"""The raw trace (the loop's binary can.rec and the text made from it) and the crash-tolerant signals reader."""
+"""The raw trace (the loop's binary can.rec, the text made from it) and the crash-tolerant signals reader."""
 
 from __future__ import annotations
 
@@ -195,8 +195,8 @@ every_frame = st.one_of(
 def test_the_text_made_from_can_rec_is_what_the_loop_wrote_as_text(
     tmp_path_factory, sent: list[can.Message], block: int
 ) -> None:
-    """Every kind of frame (data, extended, CAN FD up to 64 bytes, error, remote; any stamp) is kept in can.rec
-    so that its candump line is the one the recorder wrote when it wrote text, byte for byte."""
+    """Every kind of frame (data, extended, CAN FD up to 64 bytes, error, remote; any stamp) is kept in
+    can.rec so that its candump line is the one the recorder wrote when it wrote text, byte for byte."""
     tmp = tmp_path_factory.mktemp("rec")
     trace = TraceRecorder(tmp, ("log",), "vcan0", block_frames=block)
     for msg in sent:

@@ -104,8 +104,8 @@ def test_a_broken_trace_is_named_by_its_line_and_leaves_no_csv(
 def test_replay_reads_a_killed_runs_can_rec_as_its_can_log(
     quick_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A killed run keeps only can.rec: replay reads it as it reads the can.log made from it, and a last record
-    cut short by the kill is a note, not an error."""
+    """A killed run keeps only can.rec: replay reads it as it reads the can.log made from it, and a last
+    record cut short by the kill is a note, not an error."""
     run = quick_run / "step_pos" / "pid" / "realistic"
     trace = TraceRecorder(tmp_path, ("log",), "rudder-bench")
     for msg in can.LogReader(str(run / "can.log")):

@@ -78,7 +78,7 @@ class InlineConverter(TraceConverter):
             finish_trace(
                 trace.path, trace.converted_paths, trace.started_epoch, trace.removed_paths, trace.channel
             )
-        except Exception as error:  # noqa: BLE001 - one bad trace leaves can.rec and a line, as TraceConverter does
+        except Exception as error:  # noqa: BLE001 - a bad trace keeps can.rec and a line, as TraceConverter
             names = ", ".join(path.name for path in trace.converted_paths)
             self.failures.append(f"{trace.path}: not converted to {names} ({type(error).__name__}: {error})")
 

@@ -1,14 +1,15 @@
 """The raw CAN trace as the loop records it: ``can.rec``, fixed 24-byte records with no header.
 
-A run's frames cost the loop a tuple each (see :class:`~bench.results.recorder.TraceRecorder`); a block of them
-becomes records here with one ``struct`` call and a few numpy operations. The layout (docs/results.md, "The
-binary trace"), little-endian, one frame a record, in the order the bench traced them::
+A run's frames cost the loop a tuple each (see :class:`~bench.results.recorder.TraceRecorder`); a block of
+them becomes records here with one ``struct`` call and a few numpy operations. The layout (docs/results.md,
+"The binary trace"), little-endian, one frame a record, in the order the bench traced them::
 
     t        float64   bench time (s)
-    id       uint32    the CAN id with SocketCAN's flags: 0x80000000 extended, 0x40000000 remote, 0x20000000 error
+    id       uint32    the CAN id with SocketCAN's flags: 0x80000000 extended, 0x40000000 remote,
+                       0x20000000 error
     len      uint8     data bytes (a remote frame: the length it asks for)
-    flags    uint8     0x01 received (else sent), 0x02 CAN FD, 0x04 bit-rate switch, 0x08 error state indicator,
-                       0x80 continuation (below)
+    flags    uint8     0x01 received (else sent), 0x02 CAN FD, 0x04 bit-rate switch, 0x08 error state
+                       indicator, 0x80 continuation (below)
     reserved uint16    0
     data     8 x uint8 the first 8 data bytes, zero after ``len``
 
@@ -134,8 +135,8 @@ def frame_count(records: np.ndarray) -> int:
 
 @dataclass(frozen=True)
 class Trace:
-    """A ``can.rec`` read back: its frames' records, the whole payload of each CAN FD frame longer than 8 bytes
-    (by its index in ``records``), and the note on a last record cut short (None: the file ended cleanly)."""
+    """A ``can.rec`` read back: its frames' records, the whole payload of each CAN FD frame longer than 8
+    bytes (by its index in ``records``), and the note on a last record cut short (None: it ended cleanly)."""
 
     path: Path
     records: np.ndarray
@@ -177,8 +178,8 @@ class Trace:
 
 
 def read_trace(path: Path) -> Trace:
-    """``path``'s frames; a last record (or a long CAN FD frame's continuation) cut short by a kill is left out
-    with a note.
+    """``path``'s frames; a last record (or a long CAN FD frame's continuation) cut short by a kill is left
+    out with a note.
 
     :raises BenchError: one line naming the file and the first record that no recorder writes.
     """
@@ -236,15 +237,16 @@ def _check(path: Path, records: np.ndarray) -> None:
         index = int(np.argmax(bad))
         raise BenchError(
             f"{path}: record {index} is no trace record the bench writes "
-            f"(bytes {index * RECORD.itemsize}..{(index + 1) * RECORD.itemsize - 1}; not a {TRACE_NAME}, or damaged)"
+            f"(bytes {index * RECORD.itemsize}..{(index + 1) * RECORD.itemsize - 1}; "
+            f"not a {TRACE_NAME}, or damaged)"
         )
 
 
 def text_stamps(stamps: np.ndarray) -> np.ndarray:
     """``float(f"{t:f}")`` for every stamp: the time a candump line gives back, to the microsecond.
 
-    Rounding ``t * 1e6`` is exact but where it lies within rounding error of a half (or beyond 2**53); those few
-    stamps take Python's own formatting, so every stamp is what the text would give, bit for bit.
+    Rounding ``t * 1e6`` is exact but where it lies within rounding error of a half (or beyond 2**52); those
+    few stamps take Python's own formatting, so every stamp is what the text would give, bit for bit.
     """
     scaled = stamps * 1e6
     whole = np.rint(scaled)
@@ -258,7 +260,7 @@ def text_stamps(stamps: np.ndarray) -> np.ndarray:
 
 
 def candump_lines(trace: Trace, channel: str) -> Iterator[str]:
-    """The trace as candump -L lines, each exactly :func:`candump_line` of the frame the recorder was given."""
+    """The trace as candump -L lines, each :func:`candump_line` of the frame the recorder was given."""
     records = trace.records
     ident = records["id"].astype(np.uint64)
     kinds = (ident << np.uint64(2)) | (records["flags"] & (FD | RX)).astype(np.uint64)
@@ -304,5 +306,5 @@ def candump_line(msg: can.Message, channel: str) -> str:
 
 
 def read_candump(lines: Iterable[str]) -> Iterator[can.Message]:
-    """candump lines as python-can's CanutilsLogReader reads them (its quirks too: an error frame's classes)."""
+    """candump lines as python-can's CanutilsLogReader reads them (its quirks too: error frame classes)."""
     yield from can.io.canutils.CanutilsLogReader(io.StringIO("".join(lines)))

@@ -34,7 +34,7 @@ EXPORT_NAMES = {
 
 
 class Exported(NamedTuple):
-    """What ``bench export`` wrote, and the note on a can.rec whose last record a kill cut short (else None)."""
+    """What ``bench export`` wrote, and the note on a can.rec whose last record a kill cut short, or None."""
 
     target: Path
     note: str | None

@@ -1,8 +1,8 @@
 """A finished run's raw trace made into the files its station asked for: the TraceConverter's worker process.
 
-The loop's ``can.rec`` becomes can.log, ASC and BLF (:func:`~bench.results.recorder.convert_log`) and the run's
-MF4 (:mod:`bench.results.mdf`); then the files the station did not ask for go (can.rec, and signals.csv once
-run.mf4 holds it). Apart from the recorder, so the recorder (on the control path) never loads asammdf.
+The loop's ``can.rec`` becomes can.log, ASC and BLF (:func:`~bench.results.recorder.convert_log`) and the
+run's MF4 (:mod:`bench.results.mdf`); then the files the station did not ask for go (can.rec, and signals.csv
+once run.mf4 holds it). Apart from the recorder, so the recorder (on the control path) never loads asammdf.
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ def _has_rows(csv: Path) -> bool:
 
 
 def _worker() -> None:
-    """The TraceConverter's child: a job line on stdin (``SRC<TAB>STARTED<TAB>CHANNEL<TAB>REMOVED<TAB>DST...``),
-    ``ok`` or ``failed<TAB>why`` on stdout.
+    """The TraceConverter's child: a job line on stdin
+    (``SRC<TAB>STARTED<TAB>CHANNEL<TAB>REMOVED<TAB>DST...``), ``ok`` or ``failed<TAB>why`` on stdout.
 
     Low priority, and deaf to SIGINT and SIGTERM (its own session keeps a terminal's Ctrl-C away as
     well): the bench decides when to stop, and closing stdin ends the worker after its queue.

@@ -93,7 +93,7 @@ class RingTraceRecorder(TraceRecorder):
 
     An operator marks a moment with ``kill -USR1 <bench pid>`` (serial runs: the recorder of the bench's main
     thread takes SIGUSR1 while it records, and gives it back at close): the mark is taken at the next frame.
-    Each block of records waits in the ring until ``ring_s`` past it, then is kept or dropped as a whole array.
+    Each block of records waits in the ring until ``ring_s`` past it, then is kept or dropped by numpy.
     """
 
     def __init__(self, directory: Path, fmt: str | Sequence[str], channel: str, ring_s: float, **kwargs: Any):

@@ -3,10 +3,11 @@ station and campaign attached.
 
 Made when the run has ended, from the files already on disk (``signals.csv`` and the loop's binary trace
 ``can.rec``, or a ``can.log``), in the trace converter's process, so nothing of it sits on the control path
-and a killed run keeps its files; the MF4 is written to ``run.mf4.part`` and renamed, so it is complete or absent. The raw frames
-are ASAM bus-logging groups laid out as python-can's ``MF4Writer`` lays them out (``CAN_DataFrame``,
-``CAN_ErrorFrame``, ``CAN_RemoteFrame``, with ``Dir`` 0 received and 1 sent), so asammdf, CANape and
-python-can's ``MF4Reader`` read them and ``MDF.extract_bus_logging`` decodes them with the attached DBC.
+and a killed run keeps its files; the MF4 is written to ``run.mf4.part`` and renamed, so it is complete or
+absent. The raw frames are ASAM bus-logging groups laid out as python-can's ``MF4Writer`` lays them out
+(``CAN_DataFrame``, ``CAN_ErrorFrame``, ``CAN_RemoteFrame``, with ``Dir`` 0 received and 1 sent), so asammdf,
+CANape and python-can's ``MF4Reader`` read them and ``MDF.extract_bus_logging`` decodes them with the attached
+DBC.
 Times are bench time (from the first SYNC, as in signals.csv), to the microsecond as can.log writes them; the
 header holds the start.
 """
@@ -125,8 +126,8 @@ def read_log_groups(log: Path) -> dict[str, _Frames]:
 
 
 def trace_groups(trace: Trace, channel: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """A ``can.rec`` as the three bus-logging groups (stamps, records), exactly as :func:`read_log_groups` reads
-    the can.log made from it, the plain data frames without Python per frame.
+    """A ``can.rec`` as the three bus-logging groups (stamps, records), exactly as :func:`read_log_groups`
+    reads the can.log made from it, the plain data frames without Python per frame.
 
     The stamps are the candump text's, to the microsecond; error, remote and FD frames (rare) go through
     their candump line and python-can's reader, as a can.log's do.
@@ -169,7 +170,7 @@ def trace_groups(trace: Trace, channel: str) -> dict[str, tuple[np.ndarray, np.n
 
 
 def _add_message(groups: dict[str, _Frames], msg: can.Message) -> str:
-    """A frame python-can read (error, remote, FD): into its group as MF4Writer would put it; the group's name."""
+    """A frame python-can read (error, remote, FD) into its group as MF4Writer would put it; the group."""
     channel = can.util.channel2int(msg.channel) or 0
     direction = 0 if msg.is_rx else 1
     ide = int(msg.is_extended_id)

@@ -117,14 +117,15 @@ def read_mf4_signals(path: Path) -> dict[str, np.ndarray]:
 
 
 class TraceRecorder:
-    """The raw CAN trace: :mod:`bench.results.cantrace` records appended to ``can.rec`` in blocks; the files the
-    station asks for (can.log, ASC, BLF, run.mf4) are made from it after the run.
+    """The raw CAN trace: :mod:`bench.results.cantrace` records appended to ``can.rec`` in blocks; the files
+    the station asks for (can.log, ASC, BLF, run.mf4) are made from it after the run.
 
-    A frame costs the loop one tuple of its fields (≈0.3 µs, where a candump line cost ≈2.5): a block is packed
-    with one ``struct`` call and numpy, and written with one system call, from the loop without a thread (a
-    writer thread would compete for the GIL on every frame). When the run ends a :class:`TraceConverter` makes
-    the station's files from ``can.rec`` and removes it; a killed run leaves ``can.rec`` readable up to its
-    last block, and ``bench export`` (or ``python -m bench.results.recorder can.rec can.log``) makes them later.
+    A frame costs the loop a tuple of its fields and its share of packing its block (≈0.7 µs, where a candump
+    line cost ≈1.2): one ``struct`` call and numpy, and one system call, from the loop without a thread (a
+    writer thread would compete for the GIL on every frame). When the run ends a :class:`TraceConverter`
+    makes the station's files from ``can.rec`` and removes it; a killed run leaves ``can.rec`` readable up to
+    its last block, and ``bench export`` (or ``python -m bench.results.recorder can.rec can.log``) makes
+    them later.
     """
 
     def __init__(
@@ -247,7 +248,7 @@ class TraceConverter:
     """Turns finished ``can.rec`` files into the station's trace files in one worker process, off the loop.
 
     The worker (``python -m bench.results.finish``, at low priority, started on the first job)
-    reads one line per trace (:func:`_job`) and converts it (:func:`convert_log`, :mod:`bench.results.mdf`); one
+    reads one line per trace (:func:`_job`), converts it (:func:`convert_log`, :mod:`bench.results.mdf`); one
     process for the whole campaign, so the start-up (≈0.4 s with python-can) is paid once. In
     lock-step campaigns it converts while the next runs go on; with a real-time clock every
     conversion waits for the end of the campaign (``defer``): a busy second core makes the loop and a
@@ -317,16 +318,16 @@ class TraceConverter:
 
 
 def _job(trace: TraceRecorder) -> str:
-    """The worker's line for one trace: ``SRC<TAB>STARTED<TAB>CHANNEL<TAB>REMOVED<TAB>DST...``, REMOVED the names
-    of the run folder's files to remove after the conversion, comma-separated (empty: none)."""
+    """The worker's line for one trace: ``SRC<TAB>STARTED<TAB>CHANNEL<TAB>REMOVED<TAB>DST...``, REMOVED the
+    names of the run folder's files to remove after the conversion, comma-separated (empty: none)."""
     removed = ",".join(path.name for path in trace.removed_paths)
     fields = [str(trace.path), repr(trace.started_epoch), trace.channel, removed]
     return "\t".join([*fields, *map(str, trace.converted_paths)])
 
 
 def convert_log(source: Path, target: Path, started_epoch: float | None = None, channel: str = "can0") -> int:
-    """A raw trace (the loop's ``can.rec`` on ``channel``, or a candump ``can.log``) as candump text, ASC or BLF;
-    return the frame count.
+    """A raw trace (the loop's ``can.rec`` on ``channel``, or a candump ``can.log``) as candump text, ASC or
+    BLF; return the frame count.
 
     The can.log made from can.rec is the text the bench wrote before it recorded binary, byte for byte; ASC
     and BLF are what python-can's reader and writers make of that text. Bench traces count time from 0; an

@@ -1,5 +1,5 @@
-"""A recorded raw trace (can.rec, can.log, can.asc, can.blf, run.mf4) decoded back into signals.csv's wire columns
-(``bench replay``).
+"""A recorded raw trace (can.rec, can.log, can.asc, can.blf, run.mf4) decoded back into signals.csv's wire
+columns (``bench replay``).
 
 One row per SYNC period: the newest value of each signal (in bench units, read through the station's bindings
 and scaled as its devices' EDS say) when the next SYNC went out; ``sync_counter`` is the SYNC's counter, or its
