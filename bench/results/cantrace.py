@@ -48,7 +48,8 @@ RECORD = np.dtype(
 EFF_FLAG, RTR_FLAG, ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 ID_MASK = 0x1FFFFFFF
 RX, FD, BRS, ESI, CONTINUED = 0x01, 0x02, 0x04, 0x08, 0x80
-#: One traced frame as the recorder keeps it until its block is packed (see :func:`frame`)
+#: One traced frame as the recorder keeps it until its block is packed: its message's timestamp, arbitration_id,
+#: is_extended_id, is_remote_frame, is_error_frame, is_rx, is_fd, bitrate_switch, error_state_indicator, dlc, data
 Frame = tuple[float, int, bool, bool, bool, bool, bool, bool, bool, int, bytes | bytearray]
 #: :data:`Frame` as :func:`pack`'s ``struct`` call lays it out: the 9 data bytes are a length and 8 bytes
 _STAGED = np.dtype(
@@ -67,23 +68,6 @@ _STAGED = np.dtype(
         ("data", "u1", (8,)),
     ]
 )
-
-
-def frame(msg: can.Message) -> Frame:
-    """The fields of ``msg`` a record keeps, as the recorder takes them (it inlines this for speed)."""
-    return (
-        msg.timestamp,
-        msg.arbitration_id,
-        msg.is_extended_id,
-        msg.is_remote_frame,
-        msg.is_error_frame,
-        msg.is_rx,
-        msg.is_fd,
-        msg.bitrate_switch,
-        msg.error_state_indicator,
-        msg.dlc,
-        msg.data,
-    )
 
 
 @functools.lru_cache(maxsize=4)

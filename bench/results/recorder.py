@@ -168,7 +168,7 @@ class TraceRecorder:
         # after it. Frames wait up to reorder_window_s (a period or two) and are written in stamp order, so
         # the trace is the bus order and every frame keeps its own stamp.
         stamp = msg.timestamp
-        fields = (  # cantrace.frame(msg), inlined: this runs for every frame of a run
+        fields = (  # a cantrace.Frame: this runs for every frame of a run, so a tuple and no call
             stamp,
             msg.arbitration_id,
             msg.is_extended_id,
