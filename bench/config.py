@@ -147,7 +147,7 @@ class GearSpec:
         ]
 
 
-#: A run's raw-trace files: candump can.log, Vector ASC, BLF, and the run's ASAM MDF4 (frames, signals, attachments)
+#: A run's raw-trace files, made from its can.rec: candump can.log, Vector ASC, BLF, and the run's ASAM MDF4
 TRACE_FORMATS = ("log", "asc", "blf", "mf4")
 
 

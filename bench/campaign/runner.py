@@ -1,6 +1,6 @@
 """Runs a campaign: every test × controller × preset × repeat, each into its own folder.
 
-Writes per run ``signals.csv``, the raw trace (``can.asc``/``can.blf`` + ``can.log``) and
+Writes per run ``signals.csv``, the raw trace (``can.rec``, then the station's trace files) and
 ``meta.json`` (first with outcome ``running``, so even a killed run says what it was), and
 ``summary.json`` with every metric, the limits and the comparison against the baseline: rewritten
 (atomically) after every run with ``status: partial``, and ``complete`` once every planned run has
