@@ -280,3 +280,21 @@ def test_a_file_that_is_no_trace_is_one_line_naming_it(tmp_path: Path, content: 
 def test_stamps_are_read_back_as_the_candump_text_gives_them(stamps: list[float]) -> None:
     values = np.array(stamps)
     assert text_stamps(values).tobytes() == np.array([float(f"{t:f}") for t in stamps]).tobytes()
+
+
+def test_the_numpy_snippet_on_the_running_page_reads_can_rec(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from tests.pages import fenced, page, section
+
+    (snippet,) = [b for b in fenced(section(page("running.md"), "The raw trace")) if "np.fromfile" in b]
+    trace = TraceRecorder(tmp_path, ("log",), "can0")
+    trace(can.Message(timestamp=0.5, arbitration_id=0x181, is_extended_id=False, data=b"\x07"))
+    trace(can.Message(timestamp=0.75, arbitration_id=0x20, is_extended_id=False, is_fd=True, data=bytes(20)))
+    trace.close()
+    monkeypatch.chdir(tmp_path)
+    names: dict[str, object] = {}
+    exec(snippet, names)  # noqa: S102 - the page's own snippet, run as a lab would
+    frames = names["frames"]
+    assert isinstance(frames, np.ndarray) and frames.dtype == RECORD
+    assert frames["t"].tolist() == [0.5, 0.75] and frames["len"].tolist() == [1, 20]
