@@ -34,8 +34,9 @@ from drivers.devices import EDS_DIR, DeviceConfig, EdsError, eds_path, object_di
 from drivers.transport import data_frame
 from plant_emulator.lss import LSS_REQUEST, LSS_RESPONSE, UNCONFIGURED, LssSlave
 
-#: an object's struct pack, whether it is an integer, and its range (see EmulatedDevice.set)
-_Packer = tuple[Callable[[float], bytes], bool, float, float]
+#: a number object's sub-indices in the store, its struct pack, whether it is an integer, and its range: resolved
+#: once per object dictionary, as the process data is set every period (see EmulatedDevice.set)
+_Packer = tuple[dict[int, bytes], Callable[[float], bytes], bool, float, float]
 
 # NMT states (heartbeat byte) and commands, CiA 301
 INITIALISING: Final = 0
@@ -186,8 +187,7 @@ class EmulatedDevice:
         self._now = 0.0
         self.state = INITIALISING
         self._pdo_comms = sorted(i for i in self._store if 0x1400 <= i < 0x1600 or 0x1800 <= i < 0x1A00)
-        self._rpdos: list[_Rpdo] = []
-        self._tpdos: list[_Tpdo] = []
+        self._set_pdos([], [])
         self._consumers: dict[int, _Consumer] = {}
         self._routes: dict[int, Callable[[can.Message, float], None]] = {}
         self._sync_cob = 0x80
@@ -215,15 +215,18 @@ class EmulatedDevice:
         self._store = self.node.data_store
         self._vars: dict[tuple[int, int], ODVariable] = {}
         self._packers: dict[tuple[int, int], _Packer] = {}
-        self._signed: set[tuple[int, int]] = set()  # the signed integer objects (see get)
+        # every object's sub-indices in the store and whether it is signed (see get: read several times a period)
+        self._ints: dict[tuple[int, int], tuple[dict[int, bytes], bool]] = {}
         for obj in self.node.object_dictionary.values():
             for var in (obj,) if isinstance(obj, ODVariable) else obj.values():
                 self._vars[(var.index, var.subindex)] = var
-                self._store.setdefault(var.index, {})
-                if var.data_type in SIGNED:
-                    self._signed.add((var.index, var.subindex))
+                self._ints[(var.index, var.subindex)] = (
+                    self._store.setdefault(var.index, {}),
+                    var.data_type in SIGNED,
+                )
                 if var.data_type in NUMBER_TYPES and var.data_type in ODVariable.STRUCT_TYPES:
                     self._packers[(var.index, var.subindex)] = (
+                        self._store[var.index],
                         ODVariable.STRUCT_TYPES[var.data_type].pack,
                         var.data_type in INTEGER_TYPES,
                         -math.inf if var.min is None else var.min,
@@ -250,7 +253,8 @@ class EmulatedDevice:
     # ---- the owner's interface ------------------------------------------------------------------
     def get(self, index: int, sub: int = 0) -> int:
         """The current value of an integer object."""
-        return int.from_bytes(self._store[index][sub], "little", signed=(index, sub) in self._signed)
+        subs, signed = self._ints[(index, sub)]
+        return int.from_bytes(subs[sub], "little", signed=signed)
 
     def text(self, index: int, sub: int = 0) -> str:
         """The current value of a VISIBLE_STRING object."""
@@ -259,32 +263,39 @@ class EmulatedDevice:
     def set(self, index: int, value: float | str, sub: int = 0) -> None:
         """Publish a value (process data, error code...): what the next TPDO or SDO upload carries.
 
-        A number within its object's range is packed here (canopen's ``encode_raw`` makes the same bytes,
-        several times slower: the process data is set every period); anything else goes through canopen.
+        :raises KeyError: the device has no such object.
         """
-        packer = self._packers.get((index, sub))
-        if packer is not None and isinstance(value, (int, float)):
-            pack, integer, low, high = packer
-            number = int(value) if integer else value
-            if low <= number <= high:
-                try:
-                    self._store[index][sub] = pack(number)
-                    return
-                except struct.error:
-                    pass  # canopen's own error below
-        self._store[index][sub] = self._vars[(index, sub)].encode_raw(value)
+        if (index, sub) not in self._vars:
+            raise KeyError((index, sub))
+        self.put(index, value, sub)
 
     def has(self, index: int, sub: int = 0) -> bool:
         return (index, sub) in self._vars
 
     def get_or(self, index: int, sub: int = 0, default: int = 0) -> int:
         """``get`` of an object a vendor's device may lack (then ``default``)."""
-        return self.get(index, sub) if (index, sub) in self._vars else default
+        held = self._ints.get((index, sub))
+        return default if held is None else int.from_bytes(held[0][sub], "little", signed=held[1])
 
     def put(self, index: int, value: float | str, sub: int = 0) -> None:
-        """``set`` of an object a vendor's device may lack (then nothing to publish)."""
-        if (index, sub) in self._vars:
-            self.set(index, value, sub)
+        """``set`` of an object a vendor's device may lack (then nothing to publish).
+
+        A number within its object's range is packed here (canopen's ``encode_raw`` makes the same bytes,
+        several times slower: the process data is set every period); anything else goes through canopen.
+        """
+        packer = self._packers.get((index, sub))
+        if packer is not None and isinstance(value, (int, float)):
+            subs, pack, integer, low, high = packer
+            number = int(value) if integer else value
+            if low <= number <= high:
+                try:
+                    subs[sub] = pack(number)
+                    return
+                except struct.error:
+                    pass  # canopen's own error below
+        var = self._vars.get((index, sub))
+        if var is not None:
+            self._store[index][sub] = var.encode_raw(value)
 
     def emcy(self, code: int, register: int | None = None, vendor: bytes = b"") -> None:
         """Send an EMCY for a fault the owner raised; ``register`` defaults to 0x1001 | generic error."""
@@ -363,7 +374,8 @@ class EmulatedDevice:
             if self._next_heartbeat <= now:
                 self._next_heartbeat = now + self._heartbeat_s
         if self.state in (PRE_OPERATIONAL, OPERATIONAL):
-            self._life_guard(now)
+            if self._guarded_at is not None and not self._life_lost:  # life guarding started, not fired
+                self._life_guard(now, self._guarded_at)
             for consumer in self._consumers.values():
                 if (
                     consumer.last_rx is not None
@@ -374,18 +386,15 @@ class EmulatedDevice:
                     self._comm_loss(EMCY_HEARTBEAT)
         if self.state != OPERATIONAL:
             return
-        for rpdo in self._rpdos:
+        for rpdo in self._watched_rpdos:
             if (
-                rpdo.deadline_s
-                and rpdo.last_rx is not None
+                rpdo.last_rx is not None
                 and not rpdo.timed_out
                 and now - rpdo.last_rx > rpdo.deadline_s + _EPS
             ):
                 rpdo.timed_out = True
                 self._comm_loss(EMCY_RPDO_TIMEOUT)
-        for tpdo in self._tpdos:
-            if tpdo.transmission < 254:
-                continue
+        for tpdo in self._event_tpdos:
             if tpdo.event_timer_s:
                 if now >= tpdo.next_due - _EPS:
                     self._send_tpdo(tpdo, self._pack(tpdo), now)
@@ -455,7 +464,7 @@ class EmulatedDevice:
         if command == NMT_START:
             if self.state != OPERATIONAL:
                 self.state = OPERATIONAL
-                self._rpdos, self._tpdos = [], []  # fresh PDO timing and deadlines from the start
+                self._set_pdos([], [])  # fresh PDO timing and deadlines from the start
                 self._compile(now)
         elif command == NMT_STOP:
             self.state = STOPPED
@@ -499,15 +508,11 @@ class EmulatedDevice:
         self._guard_toggle ^= GUARD_TOGGLE
         self._guarded_at, self._life_lost = now, False
 
-    def _life_guard(self, now: float) -> None:
-        """Life guarding: no guard request for 0x100C guard time x 0x100D life time factor -> EMCY 0x8130."""
+    def _life_guard(self, now: float, guarded_at: float) -> None:
+        """Life guarding: no guard request since ``guarded_at`` for 0x100C guard time x 0x100D life time factor
+        -> EMCY 0x8130."""
         lifetime_s = self._u(0x100C) * self._u(0x100D) / 1000
-        if (
-            lifetime_s
-            and self._guarded_at is not None
-            and not self._life_lost
-            and now - self._guarded_at > lifetime_s + _EPS
-        ):
+        if lifetime_s and now - guarded_at > lifetime_s + _EPS:
             self._life_lost = True
             self._comm_loss(EMCY_HEARTBEAT)  # CiA 301: life guard or heartbeat error
 
@@ -575,7 +580,8 @@ class EmulatedDevice:
     # ---- state ----------------------------------------------------------------------------------
     def _reboot(self, now: float) -> None:
         self.state = INITIALISING
-        self._consumers, self._rpdos, self._tpdos = {}, [], []
+        self._consumers = {}
+        self._set_pdos([], [])
         self._reported.clear()
         self._guard_toggle, self._guarded_at, self._life_lost = 0, None, False
         self._compile(now)
@@ -627,7 +633,8 @@ class EmulatedDevice:
             self.node.emcy.cob_id = self._u(0x1014) & 0x7FF
         routes: dict[int, Callable[[can.Message, float], None]] = {LSS_REQUEST: self._on_lss}
         if node_id == UNCONFIGURED:  # a device without a node ID answers LSS only (CiA 305)
-            self._consumers, self._rpdos, self._tpdos, self._routes = {}, [], [], routes
+            self._consumers, self._routes = {}, routes
+            self._set_pdos([], [])
             return
         routes |= {0x000: self._on_nmt, 0x600 + node_id: self._on_sdo, self._sync_cob: self._on_sync}
         consumers: dict[int, _Consumer] = {}
@@ -657,7 +664,15 @@ class EmulatedDevice:
                 tpdo = self._compile_tpdo(comm, old_tpdos.get(comm - 0x17FF), now)
                 if tpdo is not None:
                     tpdos.append(tpdo)
-        self._rpdos, self._tpdos, self._routes = rpdos, tpdos, routes
+        self._routes = routes
+        self._set_pdos(rpdos, tpdos)
+
+    def _set_pdos(self, rpdos: list[_Rpdo], tpdos: list[_Tpdo]) -> None:
+        """The compiled PDOs, and those ``tick`` looks at (every period, for each device): the RPDOs with a
+        deadline, the event-driven TPDOs (transmission 254/255)."""
+        self._rpdos, self._tpdos = rpdos, tpdos
+        self._watched_rpdos = [rpdo for rpdo in rpdos if rpdo.deadline_s]
+        self._event_tpdos = [tpdo for tpdo in tpdos if tpdo.transmission >= 254]
 
     def _entries(self, mapping: int) -> list[tuple[int, int, int]]:
         return [

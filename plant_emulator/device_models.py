@@ -15,7 +15,7 @@ with NMT and a boot-up only if the DBC says it obeys NMT.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence, Set
 from dataclasses import dataclass, field
 from typing import Final
 
@@ -171,6 +171,8 @@ class _Cia402Model(_DeviceModel):
     state: State = field(init=False)
     transitions: list[tuple[float, str]] = field(default_factory=list, init=False)
     _previous_controlword: int = field(default=0, init=False)  # the last RPDO's, for the edge-triggered bits
+    #: (controlword, state) that, the controlword held, leads nowhere: the bench holds one for most periods
+    _steady: tuple[int, State] | None = field(default=None, init=False)
 
     def on_comm_loss(self, code: int, reaction: int, now: float) -> None:
         """The device's supervision fired (EMCY and 0x603F already done): react as 0x6007 says."""
@@ -195,11 +197,17 @@ class _Cia402Model(_DeviceModel):
 
     def _apply_controlword(self, now: float) -> None:
         controlword = self.device.get_or(0x6040)
+        held = controlword == self._previous_controlword
+        if held and (controlword, self.state) == self._steady:
+            return  # decoding and the transition table would give this state again
         command = cia402.decode_controlword(controlword, self._previous_controlword)
         self._previous_controlword = controlword
         if command is Command.FAULT_RESET and (self.device.get_or(0x603F) or self.device.get_or(0x1001)):
             self.device.clear_errors()
-        self._set(cia402.transition(self.state, command), now)
+        state = cia402.transition(self.state, command)
+        if held and state is self.state:  # a held controlword has no rising edge: no fault reset
+            self._steady = (controlword, state)
+        self._set(state, now)
 
     def _enter_fault(self, now: float) -> None:
         if not self.state.faulted:
@@ -301,7 +309,7 @@ class DriveModel(_Cia402Model):
 
     def velocity_sign(self) -> int:
         """CiA 402 0x607E polarity, bit 6 (velocity): set, 0x60FF and 0x606C count the other way round the motor."""
-        return -1 if self.device.has(0x607E) and self.device.get(0x607E) & POLARITY_VELOCITY else 1
+        return -1 if self.device.get_or(0x607E) & POLARITY_VELOCITY else 1
 
     def refresh_mode(self) -> None:
         """0x6061 follows 0x6060 when 0x6502 supports the mode (a drive stays in its mode otherwise)."""
@@ -464,6 +472,11 @@ class PressureModel(_DeviceModel):
         self.scaling: PressureScaling = pressure_scaling(
             base, read=_reader(self.device), process_values=self._objects
         )
+        channels = self.config.analog_channels
+        self._inputs = {  # signal -> (index, sub) of the object it publishes
+            signal: (self._objects[channels[channel]], channels[channel])
+            for channel, signal in self.signals.items()
+        }
 
     def values(self, plant: Plant) -> dict[str, float]:
         """Raw values per signal, noise drawn per channel in the station's order."""
@@ -476,16 +489,44 @@ class PressureModel(_DeviceModel):
         return out
 
     def publish(self, values: dict[str, float]) -> None:
-        by_signal = {signal: self.config.analog_channels[channel] for channel, signal in self.signals.items()}
         for signal, value in values.items():
-            sub = by_signal[signal]
-            index = self._objects[sub]
+            index, sub = self._inputs[signal]
             if index == AI_PV_REAL32:
                 self.device.put(index, float(value), sub)
             elif index == AI_PV_INTEGER16:
                 self.device.put(index, max(-INT16_MAX - 1, min(INT16_MAX, int(value))), sub)
             else:
                 self.device.put(index, int(value), sub)
+
+
+@dataclass(frozen=True)
+class _MessagePlan:
+    """What :meth:`DbcDevice.values` needs of one message, resolved once: its unbound signals' values, the
+    quantities its bindings read, and per binding (signal, quantity, conversion to raw, signal range)."""
+
+    bindings: Sequence[Binding]
+    unbound: dict[str, float]
+    wanted: frozenset[str]
+    bound: tuple[tuple[str, str, Callable[[float], float], float, float], ...]
+
+    @classmethod
+    def of(cls, spec: MessageSpec, bindings: Sequence[Binding]) -> _MessagePlan:
+        bound = []
+        for binding in bindings:
+            sig = spec.signal(binding.signal)
+            bound.append(
+                (binding.signal, binding.quantity, binding.conversion.to_raw, sig.minimum, sig.maximum)
+            )
+        return cls(
+            bindings,
+            {
+                sig.name: _clip_to(0.0, sig.minimum, sig.maximum)
+                for sig in spec.signals
+                if sig.name not in (COUNTER, CRC)
+            },
+            frozenset(b.quantity for b in bindings),
+            tuple(bound),
+        )
 
 
 @dataclass
@@ -501,7 +542,7 @@ class DbcDevice(NmtSlave):
     noise_w: float = 0.0
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(2))
     energy_offset_j: float = 0.0  # energy at the last reset
-    _unbound: dict[str, dict[str, float]] = field(default_factory=dict, repr=False, compare=False)  # values
+    _plans: dict[str, _MessagePlan] = field(default_factory=dict, repr=False, compare=False)  # by message
 
     def __post_init__(self) -> None:
         if not self.obeys_nmt:  # no NMT, no boot-up: operational from power-up
@@ -512,26 +553,21 @@ class DbcDevice(NmtSlave):
 
     def values(self, spec: MessageSpec, bindings: Sequence[Binding], plant: Plant) -> dict[str, float]:
         """Every signal of ``spec`` but COUNTER/CRC: the bound ones from the plant, the others at 0 (within range)."""
-        quantities = self.quantities(plant, {b.quantity for b in bindings})
-        unbound = self._unbound.get(spec.name)
-        if unbound is None:  # the same for every frame of the message: made once
-            unbound = self._unbound[spec.name] = {
-                sig.name: _clip_to(0.0, sig.minimum, sig.maximum)
-                for sig in spec.signals
-                if sig.name not in (COUNTER, CRC)
-            }
-        values = dict(unbound)
-        for binding in bindings:
-            sig = spec.signal(binding.signal)
-            values[binding.signal] = _clip_to(
-                binding.to_raw(quantities[binding.quantity]), sig.minimum, sig.maximum
-            )
+        plan = self._plans.get(spec.name)
+        if (
+            plan is None or plan.bindings is not bindings
+        ):  # the same for every frame of the message: made once
+            plan = self._plans[spec.name] = _MessagePlan.of(spec, bindings)
+        quantities = self.quantities(plant, plan.wanted)
+        values = dict(plan.unbound)
+        for signal, quantity, to_raw, low, high in plan.bound:
+            values[signal] = min(max(to_raw(quantities[quantity]), low), high)
         return values
 
-    def quantities(self, plant: Plant, wanted: set[str]) -> dict[str, float]:
+    def quantities(self, plant: Plant, wanted: Set[str]) -> dict[str, float]:
         """The bench quantities ``wanted`` as this device measures them (one noise draw per power sample)."""
         out: dict[str, float] = {}
-        if wanted & {"power_w", "voltage_v", "current_a"}:
+        if not wanted.isdisjoint(_ELECTRICAL):
             power = plant.electrical_power_w
             if self.noise_w:
                 power += float(self.rng.normal(0.0, self.noise_w))
@@ -541,9 +577,13 @@ class DbcDevice(NmtSlave):
             out["energy_j"] = plant.energy_j - self.energy_offset_j
         if "angle_deg" in wanted:
             out["angle_deg"] = plant.angle_deg
-        if wanted & {"p1_bar", "p2_bar"}:
+        if not wanted.isdisjoint(_PRESSURES):
             out.update(p1_bar=max(plant.p1_bar, 0.0), p2_bar=max(plant.p2_bar, 0.0))
         return out
+
+
+_ELECTRICAL: Final = frozenset({"power_w", "voltage_v", "current_a"})
+_PRESSURES: Final = frozenset({"p1_bar", "p2_bar"})
 
 
 def _clip_to(value: float, low: float, high: float) -> float:

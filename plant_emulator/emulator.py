@@ -489,10 +489,11 @@ class Emulator:
         angle = self.plant.angle_deg
         for encoder in self.encoders:
             if encoder.operational:
-                values = {encoder.signal: float(encoder.position(angle))}
-                if self.injector is not None:
-                    values = self.injector.values(encoder.message, values)
-                encoder.publish(int(values[encoder.signal]))
+                position = encoder.position(angle)
+                if self.injector is not None:  # its seam takes and gives the TPDO's signal values
+                    values = self.injector.values(encoder.message, {encoder.signal: float(position)})
+                    position = int(values[encoder.signal])
+                encoder.publish(position)
         for pressure in self.pressures:
             if pressure.operational:
                 values = pressure.values(self.plant)

@@ -383,13 +383,18 @@ def advance(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n: int) -> No
 
 
 def electrical_power(x: np.ndarray, p: np.ndarray) -> float:
-    """DC-link power: mechanical power plus copper losses plus the drive's idle draw (W)."""
-    i_q = x[X_TE] / (1.5 * p[POLES] * p[PSI_F])
-    return float(x[X_TE] * x[X_WM] + 1.5 * p[R_S] * i_q * i_q + p[P_IDLE])
+    """DC-link power: mechanical power plus copper losses plus the drive's idle draw (W).
+
+    In Python floats (``item``): the same IEEE operations as on numpy scalars, at half the cost (every period)."""
+    te: float = x.item(X_TE)
+    i_q = te / (1.5 * p.item(POLES) * p.item(PSI_F))
+    power: float = te * x.item(X_WM) + 1.5 * p.item(R_S) * i_q * i_q + p.item(P_IDLE)
+    return power
 
 
 def phase_current_rms(x: np.ndarray, p: np.ndarray) -> float:
-    return float(abs(x[X_TE]) / (1.5 * p[POLES] * p[PSI_F]) / math.sqrt(2.0))
+    current: float = abs(x.item(X_TE)) / (1.5 * p.item(POLES) * p.item(PSI_F)) / math.sqrt(2.0)
+    return current
 
 
 def stored_energy(x: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:

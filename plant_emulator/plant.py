@@ -85,27 +85,27 @@ class Plant:
     # ---- outputs -------------------------------------------------------------------------------
     @property
     def angle_deg(self) -> float:
-        return math.degrees(self.x[m.X_TH])
+        return math.degrees(self.x.item(m.X_TH))
 
     @property
     def rudder_speed_deg_s(self) -> float:
-        return math.degrees(self.x[m.X_W])
+        return math.degrees(self.x.item(m.X_W))
 
     @property
     def motor_speed_rpm(self) -> float:
-        return float(self.x[m.X_WM]) * RAD_S_TO_RPM
+        return self.x.item(m.X_WM) * RAD_S_TO_RPM
 
     @property
     def motor_torque_nm(self) -> float:
-        return float(self.x[m.X_TE])
+        return self.x.item(m.X_TE)
 
     @property
     def p1_bar(self) -> float:
-        return float(self.x[m.X_P1]) / 1e5
+        return self.x.item(m.X_P1) / 1e5
 
     @property
     def p2_bar(self) -> float:
-        return float(self.x[m.X_P2]) / 1e5
+        return self.x.item(m.X_P2) / 1e5
 
     @property
     def electrical_power_w(self) -> float:
