@@ -34,8 +34,8 @@ from drivers.devices import EDS_DIR, DeviceConfig, EdsError, eds_path, object_di
 from drivers.transport import data_frame
 from plant_emulator.lss import LSS_REQUEST, LSS_RESPONSE, UNCONFIGURED, LssSlave
 
-#: a number object's sub-indices in the store, its struct pack, whether it is an integer, and its range: resolved
-#: once per object dictionary, as the process data is set every period (see EmulatedDevice.set)
+#: a number object's sub-indices in the store, its struct pack, whether it is an integer, and its range:
+#: resolved once per object dictionary, as the process data is set every period (see EmulatedDevice.put)
 _Packer = tuple[dict[int, bytes], Callable[[float], bytes], bool, float, float]
 
 # NMT states (heartbeat byte) and commands, CiA 301
@@ -113,7 +113,7 @@ class _FrameNetwork(canopen.Network):
         )
 
 
-@dataclass
+@dataclass(slots=True)  # read and written every period
 class _Rpdo:
     number: int
     config: tuple[
@@ -128,7 +128,7 @@ class _Rpdo:
     timed_out: bool = False
 
 
-@dataclass
+@dataclass(slots=True)
 class _Tpdo:
     number: int
     config: tuple[int, ...]
@@ -145,7 +145,7 @@ class _Tpdo:
     last_time: float = float("-inf")
 
 
-@dataclass
+@dataclass(slots=True)
 class _Consumer:
     timeout_s: float
     last_rx: float | None = None  # monitoring starts with the first heartbeat (CiA 301)
@@ -215,7 +215,7 @@ class EmulatedDevice:
         self._store = self.node.data_store
         self._vars: dict[tuple[int, int], ODVariable] = {}
         self._packers: dict[tuple[int, int], _Packer] = {}
-        # every object's sub-indices in the store and whether it is signed (see get: read several times a period)
+        # every object's sub-indices in the store and whether it is signed (get: several reads a period)
         self._ints: dict[tuple[int, int], tuple[dict[int, bytes], bool]] = {}
         for obj in self.node.object_dictionary.values():
             for var in (obj,) if isinstance(obj, ODVariable) else obj.values():
@@ -509,8 +509,8 @@ class EmulatedDevice:
         self._guarded_at, self._life_lost = now, False
 
     def _life_guard(self, now: float, guarded_at: float) -> None:
-        """Life guarding: no guard request since ``guarded_at`` for 0x100C guard time x 0x100D life time factor
-        -> EMCY 0x8130."""
+        """Life guarding: no guard request since ``guarded_at`` for 0x100C guard time x 0x100D life time
+        factor -> EMCY 0x8130."""
         lifetime_s = self._u(0x100C) * self._u(0x100D) / 1000
         if lifetime_s and now - guarded_at > lifetime_s + _EPS:
             self._life_lost = True

@@ -66,6 +66,9 @@ QUIRKS: Final = ("mode_display_stuck", "ignores_heartbeat_consumer")
 POLARITY_VELOCITY: Final = 0x40  # 0x607E bit 6 (bit 7 is position polarity: no position mode here)
 #: the load simulator's quick stop and fault reaction end when its torque is below this share of its torque limit
 SETTLED_SHARE: Final = 1e-3
+#: the quantities a power meter measures together (one sample, one noise draw), and the pressures it reports
+_ELECTRICAL: Final = frozenset({"power_w", "voltage_v", "current_a"})
+_PRESSURES: Final = frozenset({"p1_bar", "p2_bar"})
 
 
 def _reader(device: EmulatedDevice) -> ObjectReader:
@@ -245,6 +248,7 @@ class DriveModel(_Cia402Model):
         self._previous_controlword = 0
         self.scaling: DriveScaling = drive_scaling(self.config, read=_unit_reader(self.device))
         self._consumer = [self.device.get(0x1016, s) for s in range(1, 5) if self.device.has(0x1016, s)]
+        self._modes_listed = self.device.has(0x6502)  # its EDS's: the objects a device has never change
         self.refresh()
 
     def refresh(self) -> None:
@@ -313,11 +317,14 @@ class DriveModel(_Cia402Model):
 
     def refresh_mode(self) -> None:
         """0x6061 follows 0x6060 when 0x6502 supports the mode (a drive stays in its mode otherwise)."""
+        if "mode_display_stuck" in self.quirks:
+            return
         mode = self.device.get_or(0x6060)
-        supported = not self.device.has(0x6502) or (
-            0 < mode <= 32 and self.device.get(0x6502) >> (mode - 1) & 1
-        )
-        if "mode_display_stuck" not in self.quirks and (mode == 0 or supported):
+        if (
+            mode == 0
+            or not self._modes_listed
+            or (0 < mode <= 32 and self.device.get(0x6502) >> (mode - 1) & 1)
+        ):
             self.device.put(0x6061, mode)
 
     def statusword(self, plant: Plant | None) -> int:
@@ -554,9 +561,7 @@ class DbcDevice(NmtSlave):
     def values(self, spec: MessageSpec, bindings: Sequence[Binding], plant: Plant) -> dict[str, float]:
         """Every signal of ``spec`` but COUNTER/CRC: the bound ones from the plant, the others at 0 (within range)."""
         plan = self._plans.get(spec.name)
-        if (
-            plan is None or plan.bindings is not bindings
-        ):  # the same for every frame of the message: made once
+        if plan is None or plan.bindings is not bindings:  # made once: the same for every frame
             plan = self._plans[spec.name] = _MessagePlan.of(spec, bindings)
         quantities = self.quantities(plant, plan.wanted)
         values = dict(plan.unbound)
@@ -572,7 +577,7 @@ class DbcDevice(NmtSlave):
             if self.noise_w:
                 power += float(self.rng.normal(0.0, self.noise_w))
             voltage = plant.params.dc_bus_v
-            out.update(power_w=power, voltage_v=voltage, current_a=power / voltage)
+            out["power_w"], out["voltage_v"], out["current_a"] = power, voltage, power / voltage
         if "energy_j" in wanted:
             out["energy_j"] = plant.energy_j - self.energy_offset_j
         if "angle_deg" in wanted:
@@ -580,10 +585,6 @@ class DbcDevice(NmtSlave):
         if not wanted.isdisjoint(_PRESSURES):
             out.update(p1_bar=max(plant.p1_bar, 0.0), p2_bar=max(plant.p2_bar, 0.0))
         return out
-
-
-_ELECTRICAL: Final = frozenset({"power_w", "voltage_v", "current_a"})
-_PRESSURES: Final = frozenset({"p1_bar", "p2_bar"})
 
 
 def _clip_to(value: float, low: float, high: float) -> float:

@@ -101,7 +101,7 @@ def emulator_version() -> str:
         return "unknown"
 
 
-@dataclass
+@dataclass(slots=True)
 class _Cyclic:
     device: DbcDevice
     spec: MessageSpec

@@ -385,7 +385,8 @@ def advance(x: np.ndarray, u: np.ndarray, p: np.ndarray, h: float, n: int) -> No
 def electrical_power(x: np.ndarray, p: np.ndarray) -> float:
     """DC-link power: mechanical power plus copper losses plus the drive's idle draw (W).
 
-    In Python floats (``item``): the same IEEE operations as on numpy scalars, at half the cost (every period)."""
+    In Python floats (``item``): the same IEEE operations as on numpy scalars, at half their cost.
+    """
     te: float = x.item(X_TE)
     i_q = te / (1.5 * p.item(POLES) * p.item(PSI_F))
     power: float = te * x.item(X_WM) + 1.5 * p.item(R_S) * i_q * i_q + p.item(P_IDLE)
