@@ -357,3 +357,89 @@ def test_rule13_the_smooth_sign_is_continuous_through_rest_and_the_hard_sign_whe
     }
     assert torque[0.0].k2 / torque[0.0].j_eq == pytest.approx(15.23, rel=1e-3)  # type: ignore[attr-defined]
     assert torque[width].k2 / torque[width].j_eq == pytest.approx(6.35, rel=1e-3)  # type: ignore[attr-defined]
+
+
+def test_rule14_the_breakaway_feedforward_engages_only_while_stuck_and_behind_and_releases_when_sliding() -> (
+    None
+):
+    """The stiction feedforward of lugre_ff on the soft gear: nothing while the reference rests or is less than one
+    oil-spring throw ahead of a stuck rudder; Ts in the reference's direction once it is; back to Tc·tanh once the
+    rudder slides; and the weight moves by at most dt/τ_b a period, so it cannot follow ω̂ within one (rule 7)."""
+    from bench.config import GearSpec
+    from bench.controllers import ControllerContext, Measurement, make
+
+    soft = ControllerContext(GearSpec(oil_volume_m3=6e-3, bulk_modulus_pa=6.96e7), 1e-3, 3000.0, 47.6)
+    params = {"friction": PAPER_FRICTION, "sign_width_rad_s": 0.017, "breakaway_speed_rad_s": 0.05}
+    c: Any = make(ControllerSpec("c", "lugre_ff", params), soft)
+    fr, dt = c.friction, 1e-3
+    assert c.breakaway and math.degrees(c.throw) == pytest.approx(0.6164, rel=1e-3)  # (Ts − Tc)·C_h/D_m²
+    assert "ibac_breakaway" in c.internals()
+    weights: list[float] = []
+
+    def period(
+        k: int, ref_deg: float, rate_deg_s: float, motor_rpm: float = 0.0, p1_bar: float = 50.0
+    ) -> None:
+        c.update(
+            dt, Setpoint(ref_deg, rate_deg_s), Measurement(k * dt, 0.0, motor_rpm, 0.0, p1_bar, 50.0, 0.0)
+        )
+        weights.append(c.breakaway_weight)
+
+    for k in range(200):  # at rest, the reference too: stuck, nothing demanded
+        period(k, 0.0, 0.0)
+    assert c.stuck and weights[-1] == 0.0
+    rate = 6.0  # °/s, the sine's speed at its zero crossing: the rudder stays stuck at 0°
+    engaged_at: int | None = None
+    for k in range(200, 700):
+        period(k, rate * (k - 199) * dt, rate)
+        if engaged_at is None and weights[-1] > 0.0:
+            engaged_at = k
+    assert engaged_at is not None
+    assert 0.1 < (engaged_at - 200) * dt < 0.13, (
+        "engaged once the reference is a throw (0.62° at 6 °/s) ahead"
+    )
+    assert weights[-1] > 0.98
+    assert c.friction_feedforward(math.radians(rate))[0] == pytest.approx(fr.ts, rel=0.03)
+    for k in range(700, 940):  # thrown: the oil releases 0.2 bar a period at full pump speed, ω̂ ≈ 0.37 rad/s
+        period(k, rate * (k - 199) * dt, rate, motor_rpm=3000.0, p1_bar=50.0 - 0.2 * (k - 699))
+    assert not c.stuck
+    for k in range(
+        940, 1200
+    ):  # sliding on at full pump speed, ω̂ ≈ 0.2 rad/s: between ω_b and 5·ω_b, not stuck
+        period(k, rate * (k - 199) * dt, rate, motor_rpm=3000.0, p1_bar=2.0)
+    assert not c.stuck and weights[-1] < 0.01
+    assert c.friction_feedforward(math.radians(rate))[0] == pytest.approx(fr.tc, abs=0.01 * (fr.ts - fr.tc))
+    assert np.max(np.abs(np.diff(weights))) <= dt / c.params.breakaway_s + 1e-12
+    stiff = ControllerContext(
+        GearSpec(), 1e-3, 3000.0, 47.6
+    )  # realistic: the feedforward stays on ω̂ (rule 7)
+    for context, given in ((stiff, params), (soft, {**params, "sign_width_rad_s": 0.0})):
+        other: Any = make(ControllerSpec("c", "lugre_ff", given), context)
+        assert not other.breakaway and "ibac_breakaway" not in other.internals()
+
+
+@pytest.mark.heavy
+def test_rule14_lugre_ff_on_the_soft_paper_gear_starts_and_reverses_with_the_breakaway_feedforward(
+    tmp_path: Path,
+) -> None:
+    """Measured on the paper twin with the identified friction file: without it the sine starts 262 ms late and is
+    2.39° off (the sliding map under the breakaway), the +step overshoots 17.9 % (the Stribeck rise fed while the
+    rudder slides); with it 0.79° and 7.0 %, and less chatter on both."""
+    runs = {
+        (test.name, width): closed_loop(
+            tmp_path,
+            test,
+            "lugre_ff",
+            preset="paper",
+            friction=PAPER_FRICTION,
+            sign_width_rad_s=0.017,
+            breakaway_speed_rad_s=width,
+        )[0]["metrics"]
+        for test in (SHORT_SINE, STEP)
+        for width in (0.0, 0.05)
+    }
+    before, after = runs[("sine", 0.0)], runs[("sine", 0.05)]
+    assert before["max_error_deg"] > 2.0 and after["max_error_deg"] < 1.0
+    assert after["power_chatter_w"] < min(500.0, before["power_chatter_w"])
+    before, after = runs[("step", 0.0)], runs[("step", 0.05)]
+    assert before["overshoot_pct"] > 15.0 and after["overshoot_pct"] < 10.0
+    assert after["power_chatter_w"] < before["power_chatter_w"]

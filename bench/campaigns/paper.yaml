@@ -25,7 +25,8 @@ controllers:
     params: {form: torque, friction: "friction/identified-{preset}.yaml", sign_width_rad_s: 0.017}
   - name: lugre_ff                 # the LuGre compensation with adaptation off (the ablation)
     type: lugre_ff
-    params: {friction: "friction/identified-{preset}.yaml", sign_width_rad_s: 0.017}
+    params: {friction: "friction/identified-{preset}.yaml", sign_width_rad_s: 0.017,
+             breakaway_speed_rad_s: 0.05}   # the stiction feedforward (plant_emulator/MODEL.md §6.4 rule 14)
   - name: adrc                     # model-free: extended state observer, no friction model
     type: adrc
     params: {omega_c: 10.0, omega_o: 40.0}

@@ -54,6 +54,13 @@ class IbacParams:
     sign_width_rad_s: float = ranged(
         0.0, 0.0, 10.0, "ω_ε: on the reference, friction as Tss(θ̇_d)·tanh(θ̇_d/ω_ε) (0 = the bristle observer)"
     )
+    breakaway_speed_rad_s: float = ranged(
+        0.0,
+        0.0,
+        1.0,
+        "ω_b: below this estimated rudder speed the rudder is stuck and Ts is fed forward (0 = off)",
+    )
+    breakaway_s: float = ranged(0.1, 1e-3, 1.0, "τ_b: the breakaway feedforward's rise and release time")
     sigma1_feedforward: bool = False
     sigma1_taper_rad_s: float = ranged(0.0, 0.0, 10.0, "ω_d of σ1(ω) when the σ1 terms are fed forward")
     adapt: bool = True
@@ -67,6 +74,10 @@ class IbacParams:
     load_bound_nm: float = ranged(5000.0, 0.0, 1e6)
     inertia: float | None = None  # kg·m², default from the nameplate (J_m or J_eq)
     speed_limit_rpm: float | None = None
+
+
+STUCK_DWELL_S = 0.02  # |ω̂| below ω_b this long is stuck: ω̂ passes through 0 at every reversal while sliding
+SLIDING_FACTOR = 5.0  # sliding again above 5·ω_b
 
 
 class IbacController:
@@ -110,6 +121,12 @@ class IbacController:
             params.prefilter_rad_s, params.rate_limit_rad_s, params.accel_limit_rad_s2
         )
         self.speed = RudderSpeedEstimator(gear)
+        # the stiction feedforward acts with the smooth sign on the reference only (rules 13 and 14)
+        self.breakaway = (
+            params.breakaway_speed_rad_s > 0 and params.sign_width_rad_s > 0 and self.on_reference
+        )
+        # what the oil spring D_m²/C_h throws the rudder when the breakaway's excess Ts − Tc is released
+        self.throw = (self.friction.ts - self.friction.tc) * self.c_h / self.d_m**2
         self.observer = LugreObserver(
             self.friction, params.rho0, params.rho1, exact=params.observer == "exact"
         )
@@ -127,6 +144,9 @@ class IbacController:
         self.p_bar: float | None = None
         self.p_prev: float | None = None
         self._saturated = 0
+        self.stuck = True  # a run starts at rest (rule 6)
+        self.still_s = 0.0
+        self.breakaway_weight = 0.0
         self._last: dict[str, float] = {}
 
     def update(self, dt: float, ref: Setpoint, meas: Measurement) -> Command:
@@ -143,6 +163,8 @@ class IbacController:
             dtheta_d if self.on_reference else w
         )  # the friction model's speed: plant_emulator/MODEL.md §6.4 rule 7
         fr = self.friction
+        if self.breakaway:
+            self._update_breakaway(w, dtheta_d, e1, dt)
         phi, load = self.friction_feedforward(dtheta_d)
         if p.sigma1_feedforward:
             sigma1 = fr.sigma1 * (
@@ -178,6 +200,8 @@ class IbacController:
             "ibac_speed_est_deg_s": math.degrees(w),
             "ibac_e2_deg_s": math.degrees(e2),
         }
+        if self.breakaway:
+            self._last["ibac_breakaway"] = self.breakaway_weight
         return command
 
     def friction_feedforward(self, dtheta_d: float) -> tuple[float, float]:
@@ -187,9 +211,29 @@ class IbacController:
         reference stops pushed the rudder through the target (lugre_ff +step overshoot 39 %)."""
         width = self.params.sign_width_rad_s
         if self.on_reference and width > 0:
+            fr = self.friction
             moving = math.tanh(dtheta_d / width)
-            return self.friction.steady(dtheta_d) * moving, self.load * abs(moving)
+            # with the breakaway feedforward the Stribeck excess Ts − Tc only while stuck (rule 14)
+            steady = (
+                fr.tc + self.breakaway_weight * (fr.ts - fr.tc) if self.breakaway else fr.steady(dtheta_d)
+            )
+            return steady * moving, self.load * abs(moving)
         return self.friction.sigma0 * self.observer.z0, self.load
+
+    def _update_breakaway(self, w: float, dtheta_d: float, e1: float, dt: float) -> None:
+        """The stuck state and the weight of the breakaway feedforward (plant_emulator/MODEL.md §6.4 rule 14): stuck
+        once |ω̂| stayed below ω_b for the dwell, sliding again above 5·ω_b (beyond what the reference asks, so a
+        throw); the weight rises to 1 with τ_b while stuck with the reference one oil-spring throw ahead in its
+        direction of motion, and falls back with τ_b, never following ω̂ within a period (rule 7)."""
+        wb = self.params.breakaway_speed_rad_s
+        self.still_s = self.still_s + dt if abs(w) < wb else 0.0
+        if abs(w) > SLIDING_FACTOR * wb:
+            self.stuck = False
+        elif self.still_s >= STUCK_DWELL_S:
+            self.stuck = True
+        lagging = e1 * math.copysign(1.0, dtheta_d) > self.throw
+        target = 1.0 if self.stuck and lagging else 0.0
+        self.breakaway_weight += (target - self.breakaway_weight) * min(1.0, dt / self.params.breakaway_s)
 
     def _speed_command(
         self, torque: float, w: float, p_l: float, e2: float, dt: float
@@ -256,6 +300,7 @@ class IbacController:
         return self._last or {
             k: 0.0
             for k in ("ibac_theta_f", "ibac_load_nm", "ibac_z0_urad", "ibac_speed_est_deg_s", "ibac_e2_deg_s")
+            + (("ibac_breakaway",) if self.breakaway else ())
         }
 
 
