@@ -89,11 +89,12 @@ def _layout() -> tuple[list[str], list[str]]:
     """The Output layout block: the campaign folder's entries, and a run folder's files."""
     block = fenced(section(RUNNING, "Output layout"))[0]
     top = re.findall(r"^  (\S+)", block, re.MULTILINE)
-    # a run's files, but those written on request only ("run.mf4  with trace: [mf4, ...]: ...")
+    # a run's files, but those written on request only ("run.mf4  with trace: [mf4, ...]: ...") and those
+    # only a run that goes on, or was killed, has ("can.rec  while the run goes on ...")
     per_run = [
         name
         for name, what in re.findall(r"^    (\S+)\s+(.*)$", block, re.MULTILINE)
-        if not what.startswith("with ")
+        if not what.startswith(("with ", "while "))
     ]
     return top, per_run
 
