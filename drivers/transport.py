@@ -309,7 +309,7 @@ class BusLoad:
 
     def add(self, msg: can.Message) -> None:
         self.frames += 1
-        self.bits += (67 if msg.is_extended_id else 47) + 8 * len(msg.data)  # frame_bits, inline: every frame
+        self.bits += frame_bits(msg)
         stamp = msg.timestamp
         last = self.last_s
         if last is None:

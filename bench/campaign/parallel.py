@@ -218,7 +218,8 @@ def longest_first(plan: Sequence[PlannedRun]) -> list[PlannedRun]:
 
 
 def warm_numba(run: PlannedRun) -> None:
-    """Compile (or load) the plant integrator once here, so the workers all find it in numba's cache."""
+    """Compile (or load) the plant integrator once here: forked workers start with it, spawned ones find it in
+    numba's cache."""
     from plant_emulator.plant import Plant
 
     Plant(run.preset)

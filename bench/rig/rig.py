@@ -397,14 +397,26 @@ class Rig:
         )
 
     def _take(self, msg: can.Message, now: float) -> int:
-        """One received frame: error frame, then EMCY (each may trip), then own echoes, SDO answers, the inbox."""
-        if msg.arbitration_id in self._plain_ids and not (
-            msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id
-        ):  # what the long path below does with such a frame, without its checks
-            rx_time = self.frame_time.rx_time(msg, now)
-            self._traced(msg, now)
-            self.inbox.feed(msg, rx_time)
-            return 1
+        """One received frame: error frame, then EMCY (each may trip), then own echoes, SDO answers, the inbox.
+
+        A data frame of a message only the inbox takes (nearly every frame) goes to it without those checks."""
+        if (
+            msg.arbitration_id not in self._plain_ids
+            or msg.is_error_frame
+            or msg.is_remote_frame
+            or msg.is_extended_id
+        ):
+            taken = self._judge(msg, now)
+            if taken is not None:
+                return taken
+        rx_time = self.frame_time.rx_time(msg, now)  # from the kernel stamp, before the trace re-stamps it
+        self._traced(msg, now)
+        self.inbox.feed(msg, rx_time)
+        return 1
+
+    def _judge(self, msg: can.Message, now: float) -> int | None:
+        """The checks before the inbox: the frames counted when the frame ends here (an error frame, an echo of
+        ours), None when it goes on to the inbox."""
         if msg.is_error_frame:
             self._traced(msg, now)
             if (detail := self.bus_errors.take(msg, now)) is not None and self.trip is None:
@@ -418,10 +430,7 @@ class Rig:
             self.trip = ("emcy", detail)
         if msg.arbitration_id in self._own_ids and not msg.is_extended_id:
             return 0  # our own frame echoed (udp_multicast); already traced when sent
-        rx_time = self.frame_time.rx_time(msg, now)  # from the kernel stamp, before the trace re-stamps it
-        self._traced(msg, now)
-        self.inbox.feed(msg, rx_time)
-        return 1
+        return None
 
     def _traced(self, msg: can.Message, now: float) -> None:
         """Trace a received frame at its receive time in bench time (its own stamp converted, or ``now``)."""
