@@ -11,6 +11,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+# isort: off
+from bench.cli.exiting import exit_with  # first: its atexit handler must run after every other module's
+
+# isort: on
 from bench.cli import bus, certificate, faults, fit, offline, rig_tools, run, shipped
 from bench.cli.common import EXIT_ERROR, OneLineParser, ReaderMayLeave, one_line
 from bench.errors import BenchError
@@ -18,6 +22,12 @@ from drivers.devices import EdsError
 from drivers.errors import DeviceError
 from drivers.logs import logging_to_stderr
 from drivers.yamlconfig import ConfigError
+
+
+def entry() -> None:
+    """The console command ``bench``: :func:`main`, ended without the interpreter's teardown
+    (:mod:`bench.cli.exiting`)."""
+    raise exit_with(main())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

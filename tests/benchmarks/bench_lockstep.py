@@ -10,7 +10,9 @@ for them. Printed per round: wall time, the CPU seconds of the run's processes (
 trace converter), simulated seconds per wall second (the runs' ``sim_time_s`` from ``summary.json``), the
 machine's load average, and the speed-up of today against each older revision; the medians at the end. The
 older trees come from ``git archive`` (no worktree registered, nothing of this checkout touched); each tree
-runs a short warm-up campaign first, untimed. Target: today at least 1.5x 1776278 on ``paper``.
+runs a short warm-up campaign first, untimed, with its modules compiled to bytecode before (as pip leaves an
+installed tree; where PYTHONDONTWRITEBYTECODE is set, each start would otherwise compile them from source,
+about 0.25 s, for either tree). Target: today at least 1.5x 1776278 on ``paper``.
 """
 
 from __future__ import annotations
@@ -69,6 +71,12 @@ def timed_run(tree: Path, campaign: str, out: Path, flags: list[str]) -> tuple[f
     return wall, cpu, sum(float(run.get("sim_time_s") or 0.0) for run in runs)
 
 
+def compile_modules(tree: Path) -> None:
+    """The tree's packages compiled to bytecode (``__pycache__``, ignored by git), as an installed tree has them."""
+    packages = [str(tree / name) for name in ("bench", "drivers", "plant_emulator")]
+    run_in_tree(tree, [sys.executable, "-m", "compileall", "-q", *packages])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--old", default="1776278", help="the older revision to compare with")
@@ -90,6 +98,7 @@ def main() -> None:
         warm_up = work / "warm-up.yaml"
         warm_up.write_text(WARM_UP)
         for name, tree in trees.items():  # untimed: a fresh tree compiles its plant for numba's cache first
+            compile_modules(tree)
             timed_run(tree, str(warm_up), work / f"warm-up-{name}", flags[name])
         walls: dict[str, list[float]] = {name: [] for name in trees}
         cpus: dict[str, list[float]] = {name: [] for name in trees}
