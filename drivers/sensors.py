@@ -12,8 +12,8 @@ age is the older one's and ``ok`` needs both.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from drivers.bindings import Binding, station_bindings
 from drivers.channel import Inbox
@@ -23,15 +23,14 @@ from drivers.protocol import Codec
 from drivers.scaling import DriveScaling, drive_scaling, eds_reader
 
 
-@dataclass(frozen=True, slots=True)
-class EncoderReading:
+# The readings are NamedTuples: immutable, and built every period (a frozen dataclass costs twice as much)
+class EncoderReading(NamedTuple):
     angle_deg: float
     ok: bool
     age_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class PowerReading:
+class PowerReading(NamedTuple):
     voltage_v: float  # NaN when unbound or not received yet
     current_a: float
     power_w: float
@@ -39,8 +38,7 @@ class PowerReading:
     age_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class PressureReading:
+class PressureReading(NamedTuple):
     p1_bar: float
     p2_bar: float
     ok: bool

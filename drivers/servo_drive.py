@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -29,9 +29,8 @@ logger = logging.getLogger(__name__)
 _UNSEEN = object()  # before the first period: any goal and state is news
 
 
-@dataclass(frozen=True, slots=True)
-class DriveStatus:
-    """What the drive last reported."""
+class DriveStatus(NamedTuple):
+    """What the drive last reported (a NamedTuple: immutable, and built every period)."""
 
     state: State
     statusword: int
