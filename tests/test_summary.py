@@ -13,11 +13,13 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from bench import controllers
 from bench.campaign.load import load_campaign
 from bench.campaign.runner import run_campaign
-from bench.campaign.summary import comparison, rebuild_summary
+from bench.campaign.summary import SummaryWriter, build_summary, comparison, rebuild_summary, write_summary
 from bench.cli import main as bench_main
 from bench.config import (
     STATIONS_DIR,
@@ -31,6 +33,7 @@ from bench.controllers.base import Command, ControllerContext, Measurement, Setp
 from bench.controllers.open_loop import OpenLoopParams
 from bench.gui.report import write_report
 from bench.results.compare import markdown
+from bench.results.jsonio import dumps, dumps_with_items
 from bench.results.mdf import MF4_NAME, mf4_frames
 from bench.results.recorder import read_signals
 from bench.results.records import RunRecord
@@ -155,6 +158,44 @@ def test_the_rebuilt_summary_of_a_finished_campaign_is_the_one_written(tmp_path:
     rebuilt = json.loads(json.dumps(rebuild_summary(tmp_path, written)))
     assert rebuilt["runs"] == written["runs"]
     assert rebuilt["comparison"] == written["comparison"]
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=4),
+    max_leaves=12,
+)
+
+
+@given(
+    header=st.dictionaries(st.text(max_size=5).filter(lambda k: k != "runs"), _JSON, max_size=4),
+    runs=st.lists(_JSON, max_size=4),
+)
+def test_a_summary_from_its_runs_own_json_is_the_json_of_the_whole(header: dict, runs: list) -> None:
+    assert dumps_with_items(header, "runs", [dumps(run) for run in runs]) == dumps({**header, "runs": runs})
+
+
+def test_the_summary_written_after_each_run_is_write_summarys_and_makes_each_record_once(
+    tmp_path: Path,
+) -> None:
+    records = [
+        _record("step", name, "completed", 0.1 * k, 1e3 * k) for k, name in enumerate(("pid", "ibac"), 1)
+    ]
+    records[1].alarms = [{"name": "steering", "t_s": float("nan")}]
+    header = {"campaign": "c", "tests": ["step"], "runs_planned": 2}
+    writer = SummaryWriter(tmp_path / "cached")
+    (tmp_path / "cached").mkdir()
+    (tmp_path / "plain").mkdir()
+    for done in (1, 2):
+        summary = build_summary(header, records[:done], "pid", None, False, [], None, writer.run_dict)
+        writer.write(summary)
+        write_summary(tmp_path / "plain", summary)
+        for name in ("summary.json", "summary.md"):
+            assert (tmp_path / "cached" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes()
+    assert writer.run_dict(records[0]) is writer.run_dict(records[0])
+    assert (
+        json.loads((tmp_path / "cached" / "summary.json").read_text())["runs"][1]["alarms"][0]["t_s"] is None
+    )
 
 
 def _record(test: str, controller: str, outcome: str, dead_zone_s: float, power_w: float) -> RunRecord:

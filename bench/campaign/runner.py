@@ -23,12 +23,12 @@ from bench.campaign.load import check_friction_files
 from bench.campaign.progress import Progress
 from bench.campaign.provenance import now_iso
 from bench.campaign.run import PlannedRun, RunFailed, RunHooks, RunSetup, emulated_nameplate, execute_run
-from bench.campaign.summary import baseline_name, build_summary, write_summary
+from bench.campaign.summary import SummaryWriter, baseline_name, build_summary, write_summary
 from bench.campaign.witness import WitnessDesk, prepared_desk
 from bench.config import CampaignConfig, StationConfig, resolve_preset
 from bench.errors import BenchError
 from bench.results.recorder import TraceConverter
-from bench.results.records import NotRun, RunRecord, Summary, SummaryHeader
+from bench.results.records import NotRun, RunRecord, RunRecordDict, Summary, SummaryHeader
 from bench.rig.connect import Connection, connect, make_codec
 from bench.rig.loop import StopRequest
 from bench.rig.startup import check_interface
@@ -94,7 +94,11 @@ def run_campaign(
     records: list[RunRecord] = []
     trace_errors: list[str] = []
 
-    def summary(complete: bool) -> Summary:
+    writer = SummaryWriter(out)
+
+    def summary(
+        complete: bool, run_dict: Callable[[RunRecord], RunRecordDict] = RunRecord.as_dict
+    ) -> Summary:
         not_run = None
         if stop.reason is not None and not complete:  # stopped: the runs it never reached, by name
             done = {(r.test, r.controller, r.preset, r.repeat) for r in records}
@@ -105,7 +109,9 @@ def run_campaign(
                 for run in plan
                 if (run.test.name, run.spec.name, run.preset.name, run.repeat) not in done
             ]
-        return build_summary(header, records, baseline, stop.reason, complete, trace_errors, not_run)
+        return build_summary(
+            header, records, baseline, stop.reason, complete, trace_errors, not_run, run_dict
+        )
 
     def finished(record: RunRecord, fatal: bool = False, problems: Sequence[str] = ()) -> None:
         trace_errors.extend(problems)  # from a worker that converted its run's trace itself
@@ -116,7 +122,7 @@ def run_campaign(
         records.append(record)
         # in the plan's order, however runs finish
         records.sort(key=lambda r: order[(r.test, r.controller, r.preset, r.repeat)])
-        write_summary(out, summary(False))
+        writer.write(summary(False, writer.run_dict))
 
     order = {(run.test.name, run.spec.name, run.preset.name, run.repeat): run.index for run in plan}
     write_summary(out, summary(False))

@@ -4,6 +4,7 @@ summary.md, built after every run, and rebuilt from the run folders of a campaig
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, cast
 
@@ -13,7 +14,7 @@ from bench.campaign.provenance import now_iso
 from bench.config import CampaignConfig
 from bench.errors import BenchError
 from bench.results import characterise, metrics
-from bench.results.jsonio import write_json_atomic, write_text_atomic
+from bench.results.jsonio import dumps, dumps_with_items, write_json_atomic, write_text_atomic
 from bench.results.recorder import has_signals, read_signals
 from bench.results.records import (
     Comparison,
@@ -22,6 +23,7 @@ from bench.results.records import (
     NotRun,
     PresetComparison,
     RunRecord,
+    RunRecordDict,
     StoppedKeys,
     Summary,
     SummaryHeader,
@@ -46,21 +48,22 @@ def build_summary(
     complete: bool,
     trace_errors: list[str] | None = None,
     not_run: list[NotRun] | None = None,
+    run_dict: Callable[[RunRecord], RunRecordDict] = RunRecord.as_dict,
 ) -> Summary:
     """summary.json's content: ``status`` is ``complete`` only when every planned run has finished; ``not_run``:
-    a stopped campaign's runs it never reached."""
+    a stopped campaign's runs it never reached; ``run_dict``: a record as summary.json lists it."""
     stopped: StoppedKeys = {"not_run": not_run} if not_run is not None else {}
     results: MonteCarloResults = {}
     if header.get("montecarlo"):
         results["montecarlo_results"] = montecarlo.summarize(
-            [r.as_dict() for r in records], str(header.get("campaign_file")), metrics.METRIC_NAMES
+            [run_dict(r) for r in records], str(header.get("campaign_file")), metrics.METRIC_NAMES
         )
     return {
         **header,
         "status": "complete" if complete else "partial",
         "finished": now_iso(),
         "interrupted": interrupted,
-        "runs": [r.as_dict() for r in records],
+        "runs": [run_dict(r) for r in records],
         "comparison": comparison(records, baseline, header.get("tests")),
         "trace_errors": list(trace_errors or []),
         **stopped,
@@ -72,6 +75,32 @@ def write_summary(out: Path, summary: Summary) -> None:
     """summary.json and summary.md, each replaced atomically: a reader (or a kill) never sees half of one."""
     write_json_atomic(out / "summary.json", summary)
     write_text_atomic(out / "summary.md", summary_markdown(summary))
+
+
+class SummaryWriter:
+    """The summary written after each run of a campaign, each finished run's record made into its dict and its
+    JSON once: rebuilding every earlier run at every run grows with the square of the runs (a thousand-run
+    Monte Carlo campaign would spend minutes on it). The files are the same as :func:`write_summary`'s."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        # by the record's id (the campaign keeps every record): the record, its dict, that dict's JSON
+        self._runs: dict[int, tuple[RunRecord, RunRecordDict, str]] = {}
+
+    def run_dict(self, record: RunRecord) -> RunRecordDict:
+        """The record as summary.json lists it, made once (the runs' dicts of these summaries are only written)."""
+        held = self._runs.get(id(record))
+        if held is None or held[0] is not record:
+            as_dict = record.as_dict()
+            held = self._runs[id(record)] = (record, as_dict, dumps(as_dict))
+        return held[1]
+
+    def write(self, summary: Summary) -> None:
+        """summary.json and summary.md of a summary built with :meth:`run_dict`."""
+        texts = {id(as_dict): text for _, as_dict, text in self._runs.values()}
+        runs = [texts[id(run)] for run in summary["runs"]]
+        write_text_atomic(self.out / "summary.json", dumps_with_items(summary, "runs", runs) + "\n")
+        write_text_atomic(self.out / "summary.md", summary_markdown(summary))
 
 
 def summary_markdown(summary: Summary) -> str:

@@ -9,13 +9,29 @@ from __future__ import annotations
 import json
 import math
 import os
+import uuid
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
     """``data`` as indented JSON into ``path``, replacing it atomically."""
-    write_text_atomic(path, json.dumps(finite(data), indent=2, default=json_default, allow_nan=False) + "\n")
+    write_text_atomic(path, dumps(data) + "\n")
+
+
+def dumps(data: Any) -> str:
+    """``data`` as the indented JSON every file of a run and campaign holds (NaN as null)."""
+    return json.dumps(finite(data), indent=2, default=json_default, allow_nan=False)
+
+
+def dumps_with_items(data: Mapping[str, Any], key: str, items: Sequence[str]) -> str:
+    """``dumps(data)`` with the list under its top-level ``key`` given as its items' own ``dumps`` texts: the
+    same text, without encoding those items again (a campaign's summary holds every run so far)."""
+    marker = f"items-{uuid.uuid4().hex}"
+    text = dumps({**data, key: marker})
+    nested = ",\n    ".join(item.replace("\n", "\n    ") for item in items)  # one list level deeper
+    return text.replace(json.dumps(marker), f"[\n    {nested}\n  ]" if items else "[]", 1)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
