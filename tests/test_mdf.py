@@ -19,8 +19,8 @@ from bench.cli import main
 from bench.config import load_station
 from bench.results.cantrace import read_trace
 from bench.results.finish import finish_trace
-from bench.results.mdf import MF4_NAME, mf4_frames, read_log_groups, trace_groups
-from bench.results.recorder import TraceRecorder, convert_log, read_signals
+from bench.results.mdf import MF4_NAME, mf4_frames, read_log_groups, trace_groups, write_run_mf4
+from bench.results.recorder import TraceRecorder, convert_log, read_mf4_signals, read_signals
 from bench.results.schema import column_unit
 
 
@@ -62,6 +62,28 @@ def test_every_signals_column_is_a_channel_with_its_unit(run_dir: Path) -> None:
             np.testing.assert_array_equal(channel.timestamps, signals["t_s"])
             np.testing.assert_array_equal(channel.samples, column, err_msg=name)
         assert mdf.get("angle_deg").unit == "deg" and mdf.get("p1_bar").unit == "bar"
+
+
+def test_the_signals_of_an_mf4_this_process_wrote_are_those_read_from_the_file(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    """A worker judges the run it has just converted from the columns it wrote, not a read-back: the same
+    arrays as asammdf reads, contiguous; a file changed since is read again."""
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for name in ("signals.csv", "meta.json", "can.log"):
+        (folder / name).write_bytes((run_dir / name).read_bytes())
+    target = write_run_mf4(folder, folder / "can.log")
+    remembered = read_mf4_signals(target)
+    (tmp_path / "copy.mf4").write_bytes(target.read_bytes())
+    from_file = read_mf4_signals(tmp_path / "copy.mf4")
+    assert list(remembered) == list(from_file) == list(read_signals(folder / "signals.csv"))
+    for name, column in from_file.items():
+        assert remembered[name].flags.c_contiguous and remembered[name].dtype == column.dtype
+        assert remembered[name].tobytes() == column.tobytes(), name
+    target.write_bytes(MF4_NAME.encode())  # not an MF4 any more: the memory of it no longer counts
+    with pytest.raises(Exception):  # noqa: B017 - asammdf's own error for a file that is no MF4
+        read_mf4_signals(target)
 
 
 def test_the_dbc_station_and_campaign_are_attached(run_dir: Path) -> None:

@@ -39,7 +39,7 @@ from bench.results.cantrace import (
     read_trace,
     text_stamps,
 )
-from bench.results.recorder import read_signals
+from bench.results.recorder import read_signals, remember_mf4_signals
 from bench.results.schema import column_unit
 
 MF4_NAME = "run.mf4"
@@ -287,6 +287,8 @@ def write_run_mf4(
     finally:
         mdf.close()
         partial.unlink(missing_ok=True)
+    if "t_s" in signals and len(signals["t_s"]):
+        remember_mf4_signals(target, signals)
     return target
 
 
