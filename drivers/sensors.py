@@ -54,6 +54,9 @@ class Sensors:
         self._angle, self._p1, self._p2, self._power = (
             bindings[q] for q in ("angle_deg", "p1_bar", "p2_bar", "power_w")
         )
+        self._voltage, self._current, self._energy = (
+            bindings.get(q) for q in ("voltage_v", "current_a", "energy_j")
+        )
 
     def _fresh(self, binding: Binding, now: float) -> tuple[float, float]:
         try:
@@ -72,7 +75,9 @@ class Sensors:
 
     def latest(self, quantity: str) -> float | None:
         """The newest value of ``quantity`` in bench units, None when unbound or not received yet."""
-        binding = self.bindings.get(quantity)
+        return self._newest(self.bindings.get(quantity))
+
+    def _newest(self, binding: Binding | None) -> float | None:
         sample = self.inbox.latest(binding.message) if binding is not None else None
         return (
             binding.to_bench(sample.values[binding.signal])
@@ -91,13 +96,13 @@ class Sensors:
 
     def power(self, now: float) -> PowerReading:
         power, age = self._fresh(self._power, now)
-        voltage, current = self.latest("voltage_v"), self.latest("current_a")
+        voltage, current = self._newest(self._voltage), self._newest(self._current)
         nan = float("nan")
         return PowerReading(
             nan if voltage is None else voltage,
             nan if current is None else current,
             power,
-            self.latest("energy_j"),
+            self._newest(self._energy),
             age,
         )
 

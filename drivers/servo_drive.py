@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import can
@@ -23,6 +24,7 @@ from drivers import cia402
 from drivers.channel import Inbox, Outbox
 from drivers.cia402 import Goal, State
 from drivers.errors import ProtocolError, StaleDataError
+from drivers.protocol import COUNTER, CRC
 from drivers.scaling import DriveScaling
 
 logger = logging.getLogger(__name__)
@@ -96,9 +98,14 @@ class ServoDrive:
         self.goal = Goal.DISABLED
         self._reset_phase = False
         # a station DBC may redefine the drive's PDOs without torque, for a velocity drive without 0x6071/0x6077
-        self.sends_torque = outbox.codec.spec(self.COMMAND).has_signal("TargetTorque")
+        command = outbox.codec.spec(self.COMMAND)
+        self.sends_torque = command.has_signal("TargetTorque")
+        # a DBC whose command signals are plain integers carries the values sent unchanged (a station DBC
+        # may scale them: then the frame says what the drive got)
+        self._exact_command = all(sig.integer for sig in command.signals if sig.name not in (COUNTER, CRC))
         self.reads_torque = outbox.codec.spec(self.STATUS).has_signal("TorqueActual")
         self._log = StateLog(f"{name} (node {node_id})")
+        self._sent: Mapping[str, float] = {}
         self._cached: tuple[object, float, DriveStatus] | None = (
             None  # (sample, now, status): one decode per period
         )
@@ -158,12 +165,14 @@ class ServoDrive:
         controlword, self._reset_phase = cia402.master_controlword(state, self.goal, self._reset_phase)
         if not (self.goal is Goal.ENABLED and state is State.OPERATION_ENABLED):
             velocity_rpm = torque_nm = 0.0
-        return self.outbox.send(
-            self.COMMAND,
-            {
-                "Controlword": controlword,
-                "TargetVelocity": self.scaling.velocity_units(velocity_rpm),
-                **({"TargetTorque": self.scaling.torque_permille(torque_nm)} if self.sends_torque else {}),
-            },
-            timestamp=now,
-        )
+        values = {
+            "Controlword": controlword,
+            "TargetVelocity": self.scaling.velocity_units(velocity_rpm),
+            **({"TargetTorque": self.scaling.torque_permille(torque_nm)} if self.sends_torque else {}),
+        }
+        self._sent = values
+        return self.outbox.send(self.COMMAND, values, timestamp=now)
+
+    def received(self, msg: can.Message) -> Mapping[str, float]:
+        """The signals of ``msg`` (the command :meth:`command` just sent) as the drive decodes them."""
+        return self._sent if self._exact_command else self.outbox.codec.decode(msg).values

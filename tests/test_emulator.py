@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import can
 import canopen
@@ -14,7 +15,7 @@ from drivers.canopen_link import canopen_link
 from drivers.channel import NMT_RESET_NODE
 from drivers.cia402 import Command, Goal, State
 from drivers.devices import EDS_DIR, Supervision
-from drivers.protocol import Codec
+from drivers.protocol import DBC_PATH, Codec
 from plant_emulator.canopen_devices import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, OPERATIONAL
 from plant_emulator.emulator import Emulator, emulator_version
 from tests.conftest import InProcessRig
@@ -216,3 +217,27 @@ def test_emulator_lock_step_advance_without_sync(codec: Codec, rig: InProcessRig
     emulator.advance(0.25)
     assert emulator.plant.time == pytest.approx(0.25)
     assert rig.bus.recv(0) is not None  # heartbeats and boot-up came out on the bus
+
+
+@pytest.mark.parametrize(("factor", "offset"), [(1, 0), (1, 0.5)])
+def test_the_command_as_the_drive_gets_it_is_the_frame_decoded(
+    tmp_path: Path, factor: int, offset: float
+) -> None:
+    """The values sent, when the DBC carries them as plain integers; the frame decoded when a station DBC
+    scales or offsets a command signal (a zero speed then reaches the drive as the offset)."""
+    text = DBC_PATH.read_text(encoding="utf-8").replace(
+        "SG_ TargetVelocity : 16|32@1- (1,0) [-2147483648|2147483647]",
+        f"SG_ TargetVelocity : 16|32@1- ({factor},{offset}) [-1073741824|1073741823]",
+    )
+    dbc = tmp_path / "scaled.dbc"
+    dbc.write_text(text, encoding="utf-8")
+    codec = Codec(dbc)
+    with can.Bus(interface="virtual", channel=f"received-{offset}") as bus:
+        side = DriverSide(codec, bus)
+        msg = side.drive.command(0.0, velocity_rpm=0.0)
+        assert msg is not None
+        decoded = codec.decode(msg).values
+        received = side.drive.received(msg)
+        assert received.keys() == {"Controlword", "TargetVelocity", "TargetTorque"}
+        assert {name: decoded[name] for name in received} == received
+        assert received["TargetVelocity"] == offset

@@ -287,7 +287,8 @@ class ControlLoop:
             ref, ref_flags = self.safety.limit_reference(Setpoint(angle, rate, accel))
             command = self.controller.update(dt, ref, meas)
             limited, cmd_flags = self.safety.limit_command(command, self.controller.mode, meas.angle_deg, dt)
-            flags |= ref_flags | cmd_flags
+            if ref_flags or cmd_flags:  # seldom: an IntFlag's | is a Python call
+                flags |= ref_flags | cmd_flags
             self.safety.count(flags)
             if self.alarm.update(t, ref.angle_deg, meas.angle_deg):  # an alarm, not an intervention
                 flags |= Flag.STEERING_ALARM
@@ -506,9 +507,9 @@ class ControlLoop:
         if msg is None:  # the transmit queue refused it: counted; the wire columns keep the last command sent
             return
         self.rig.record_sent(msg)
-        sent = self.rig.codec.decode(
+        sent = self.rig.drive.received(
             msg
-        ).values  # the command as the drive gets it: quantised, zeroed until enabled
+        )  # the command as the drive gets it: quantised, zeroed until enabled
         scaling = self.rig.drive.scaling  # in bench units, as bench replay reads them back
         self._wire = (
             scaling.rpm(int(sent["TargetVelocity"])),
@@ -569,10 +570,10 @@ class ControlLoop:
         )
         if self.internals:
             values = self.controller.internals() if phase is Phase.RUN else {}
-            row += tuple(float(values.get(name, float("nan"))) for name in self.internals)
+            row += tuple([float(values.get(name, math.nan)) for name in self.internals])
         if self._closed_loop is not None:
             values = self._closed_loop.internals() if phase is Phase.RUN else {}
-            row += tuple(float(values.get(name, float("nan"))) for name in self._reference_columns)
+            row += tuple([float(values.get(name, math.nan)) for name in self._reference_columns])
         if self.load_torque is not None:
             row += (
                 float(self.load_torque()),
