@@ -103,6 +103,27 @@ def _unit_reader(device: EmulatedDevice) -> ObjectReader:
     return unit
 
 
+class Noise:
+    """Gaussian sensor noise from one seeded generator, drawn ahead in blocks: the same numbers, in the same
+    order, as ``rng.normal(0.0, scale)`` call by call (loc + scale · a standard normal, each from the same
+    bits), without numpy's per-call cost (0.85 µs; a period draws three or four)."""
+
+    BLOCK: Final = 4096
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._ahead: list[float] = []
+
+    def normal(self, scale: float) -> float:
+        if not self._ahead:
+            self._ahead = self.rng.standard_normal(self.BLOCK).tolist()[::-1]
+        return 0.0 + scale * self._ahead.pop()
+
+
+def seeded_noise(seed: int) -> Noise:
+    return Noise(np.random.default_rng(seed))
+
+
 @dataclass
 class NmtSlave:
     """CANopen NMT state of the lab-built node (no object dictionary); PDOs flow only while operational."""
@@ -414,7 +435,7 @@ class EncoderModel(_DeviceModel):
     """CiA-406 encoder: 0x6004 from the rudder angle; writing 0x6003 presets the current position."""
 
     noise_deg: float = 0.0
-    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(1))
+    noise: Noise = field(default_factory=lambda: seeded_noise(1))
     message: str = "ENCODER_TPDO1"  # its TPDO and the signal mapping 0x6004 (the fault injector's seam)
     signal: str = "Position"
 
@@ -433,7 +454,7 @@ class EncoderModel(_DeviceModel):
     def position(self, angle_deg: float) -> int:
         """The raw position value for ``angle_deg`` (noise added here, the injector's seam comes after)."""
         if self.noise_deg:
-            angle_deg += float(self.rng.normal(0.0, self.noise_deg))
+            angle_deg += self.noise.normal(self.noise_deg)
         return (self.scaling.position(angle_deg) + self._offset) % self.scaling.measuring_range
 
     def preset_check(self, angle_deg: float) -> None:
@@ -454,9 +475,7 @@ class PressureModel(_DeviceModel):
     signals: dict[str, str]  # channel (p1, p2) -> PDO signal (the injector's seam)
     message: str = "PRESS_TPDO1"
     noise_bar: float = 0.0
-    rng: np.random.Generator = field(
-        default_factory=lambda: np.random.default_rng(3)
-    )  # shared by all transmitters
+    noise: Noise = field(default_factory=lambda: seeded_noise(3))  # shared by all transmitters
 
     def reboot(self) -> None:
         subs = self.config.analog_channels.values()
@@ -491,7 +510,7 @@ class PressureModel(_DeviceModel):
         for channel, signal in self.signals.items():
             bar = plant.p1_bar if channel == "p1" else plant.p2_bar
             if self.noise_bar:
-                bar += float(self.rng.normal(0.0, self.noise_bar))
+                bar += self.noise.normal(self.noise_bar)
             out[signal] = self.scaling.raw(channel, max(bar, 0.0))
         return out
 
@@ -547,7 +566,7 @@ class DbcDevice(NmtSlave):
     heartbeat: str | None = None  # its heartbeat message, if the DBC gives one
     obeys_nmt: bool = True
     noise_w: float = 0.0
-    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(2))
+    noise: Noise = field(default_factory=lambda: seeded_noise(2))
     energy_offset_j: float = 0.0  # energy at the last reset
     _plans: dict[str, _MessagePlan] = field(default_factory=dict, repr=False, compare=False)  # by message
 
@@ -575,7 +594,7 @@ class DbcDevice(NmtSlave):
         if not wanted.isdisjoint(_ELECTRICAL):
             power = plant.electrical_power_w
             if self.noise_w:
-                power += float(self.rng.normal(0.0, self.noise_w))
+                power += self.noise.normal(self.noise_w)
             voltage = plant.params.dc_bus_v
             out["power_w"], out["voltage_v"], out["current_a"] = power, voltage, power / voltage
         if "energy_j" in wanted:

@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Final, Literal
 
 import can
-import numpy as np
 
 from drivers.bindings import Binding, check_quantities, station_bindings
 from drivers.channel import Inbox, Outbox
@@ -42,7 +41,14 @@ from drivers.devices import DeviceConfig, Identity, default_devices, eds_path
 from drivers.protocol import Codec, MessageSpec, find_heartbeat, has_nmt
 from plant_emulator import model as m
 from plant_emulator.canopen_devices import DeviceBus, EmulatedDevice, SimulatorNode
-from plant_emulator.device_models import DbcDevice, DriveModel, EncoderModel, LoaderModel, PressureModel
+from plant_emulator.device_models import (
+    DbcDevice,
+    DriveModel,
+    EncoderModel,
+    LoaderModel,
+    PressureModel,
+    seeded_noise,
+)
 from plant_emulator.faults import Fault, FaultInjector
 from plant_emulator.loads import LoadModel
 from plant_emulator.lss import LSS_REQUEST
@@ -244,7 +250,7 @@ class Emulator:
         self.preset = preset
         self.plant = Plant(preset)
         sensors, seed = preset.sensors, preset.sensors.seed
-        pressure_rng = np.random.default_rng(
+        pressure_noise = seeded_noise(
             seed + 2
         )  # one stream: p1 then p2 each SYNC, whichever device reads them
         self.encoder: EncoderModel | None = None
@@ -271,7 +277,7 @@ class Emulator:
                     self._device(node),
                     config,
                     noise_deg=sensors.angle_noise_deg,
-                    rng=np.random.default_rng(seed),
+                    noise=seeded_noise(seed),
                     message=bound[0].message,
                     signal=bound[0].signal,
                 )
@@ -286,7 +292,7 @@ class Emulator:
                     signals={b.quantity.removesuffix("_bar"): b.signal for b in bound},
                     message=bound[0].message,
                     noise_bar=sensors.pressure_noise_bar,
-                    rng=pressure_rng,
+                    noise=pressure_noise,
                 )
                 self.pressures.append(pressure)
                 self.models[node] = pressure
@@ -306,7 +312,7 @@ class Emulator:
                         heartbeat=find_heartbeat(self.codec, node),
                         obeys_nmt=has_nmt(self.codec, node),
                         noise_w=sensors.power_noise_w,
-                        rng=np.random.default_rng(seed + 1),
+                        noise=seeded_noise(seed + 1),
                     )
                 )
         self.device_bus = DeviceBus([model.device for model in self.models.values()], self._on_sync)

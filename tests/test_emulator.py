@@ -7,6 +7,7 @@ from pathlib import Path
 
 import can
 import canopen
+import numpy as np
 import pytest
 from canopen.sdo import SdoAbortedError
 
@@ -17,6 +18,7 @@ from drivers.cia402 import Command, Goal, State
 from drivers.devices import EDS_DIR, Supervision
 from drivers.protocol import DBC_PATH, Codec
 from plant_emulator.canopen_devices import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, OPERATIONAL
+from plant_emulator.device_models import Noise
 from plant_emulator.emulator import Emulator, emulator_version
 from tests.conftest import InProcessRig
 from tests.helpers import DriverSide
@@ -241,3 +243,11 @@ def test_the_command_as_the_drive_gets_it_is_the_frame_decoded(
         assert received.keys() == {"Controlword", "TargetVelocity", "TargetTorque"}
         assert {name: decoded[name] for name in received} == received
         assert received["TargetVelocity"] == offset
+
+
+def test_the_noise_drawn_ahead_is_numpys_draw_by_draw() -> None:
+    """The same numbers as ``rng.normal(0.0, scale)`` call by call, past the end of a block, whatever the scales
+    (two transmitters share one stream: p1 then p2)."""
+    noise, rng = Noise(np.random.default_rng(7)), np.random.default_rng(7)
+    scales = [0.3, 0.01, 5.0, 1e-3] * (Noise.BLOCK // 2)
+    assert [noise.normal(scale) for scale in scales] == [float(rng.normal(0.0, scale)) for scale in scales]
