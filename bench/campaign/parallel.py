@@ -129,7 +129,10 @@ def _worker_codec(station: StationConfig) -> Codec:
 
 @contextmanager
 def _watching(stop: StopRequest, stopped: Callable[[float], str | None]) -> Iterator[None]:
-    """A thread that passes the campaign's stop to this run's StopRequest (the loop polls it every period)."""
+    """A thread that passes the campaign's stop to this run's StopRequest (the loop polls it every period).
+
+    Not joined at the run's end: it ends by itself at its next look (within 0.2 s), and a stop it still passes
+    on goes to the finished run. Waiting for it kept the worker idle 0.1 s a run on average."""
     done = threading.Event()
 
     def watch() -> None:
@@ -138,13 +141,11 @@ def _watching(stop: StopRequest, stopped: Callable[[float], str | None]) -> Iter
                 stop.request(reason)
                 return
 
-    thread = threading.Thread(target=watch, name="stop-watch", daemon=True)
-    thread.start()
+    threading.Thread(target=watch, name="stop-watch", daemon=True).start()
     try:
         yield
     finally:
         done.set()
-        thread.join()
 
 
 class _Tally:
