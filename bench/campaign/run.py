@@ -343,9 +343,12 @@ def _waiting(station: StationConfig, connection: Connection, clock: Clock) -> Ca
 
 def _on_tick(
     setup: RunSetup, connection: Connection, hooks: RunHooks, columns: Sequence[str]
-) -> Callable[[Phase, float, Sequence[float]], None]:
-    """The loop's per-period hook: arms the test's faults as the test starts, feeds live view and bar."""
+) -> Callable[[Phase, float, Sequence[float]], None] | None:
+    """The loop's per-period hook: arms the test's faults as the test starts, feeds live view and bar (None
+    when it has none of them to do: the loop then makes no call a period)."""
     test, live, progress = setup.test, hooks.live, hooks.progress
+    if not test.faults and live is None and progress is None:
+        return None
     armed = {"done": not test.faults}
 
     def on_tick(phase: Phase, t: float, row: Any) -> None:
