@@ -8,7 +8,8 @@ it) once from each tree, the order alternating, each in a process of its own: th
 interpreter's start, the imports, the emulator's build and the commissioning of every run, as a user waits
 for them. Printed per round: wall time, the CPU seconds of the run's processes (the bench, its workers, the
 trace converter), simulated seconds per wall second (the runs' ``sim_time_s`` from ``summary.json``), the
-machine's load average, and the speed-up of today against each older revision; the medians at the end. The
+machine's load average, and the speed-up of today against each older revision; the medians at the end, and
+the median of the rounds' own ratios (each round's two runs are neighbours in time). The
 older trees come from ``git archive`` (no worktree registered, nothing of this checkout touched); each tree
 runs a short warm-up campaign first, untimed, with its modules compiled to bytecode before (as pip leaves an
 installed tree; where PYTHONDONTWRITEBYTECODE is set, each start would otherwise compile them from source,
@@ -137,6 +138,10 @@ def main() -> None:
                     f"({today_cpu:.1f} s CPU): today {old / today:.2f}x as fast "
                     f"(CPU {old_cpu / today_cpu:.2f}x)"
                 )
+                # each round's pair ran back to back: its ratio does not carry the machine's drift between rounds
+                paired = statistics.median(a / b for a, b in zip(walls[name], walls["today"], strict=True))
+                paired_cpu = statistics.median(a / b for a, b in zip(cpus[name], cpus["today"], strict=True))
+                print(f"median of the rounds' ratios: {paired:.2f}x wall, {paired_cpu:.2f}x CPU")
 
 
 if __name__ == "__main__":
