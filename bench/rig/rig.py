@@ -218,11 +218,12 @@ class Rig:
         self._anchor_from: Callable[[], float | None] = lambda: None
         self._startup_frames: list[can.Message] = []  # traced at the first period (see _held)
         self._startup_released = False
-        self._ended = False  # end_run sent pre-operational: the teardown switches supervision off
+        # end_run sent pre-operational (the teardown switches supervision off), and its host time
+        self._ended, self._ended_host = False, 0.0
         self._period_now = 0.0  # bench time of the last period (what the owner's beats carry)
         # over an external bus one thread beats whenever the loop does not (none in lock-step in process)
         self.heartbeat = BenchHeartbeat(
-            lambda: self.send_heartbeat(self._period_now),
+            lambda: self.send_heartbeat(self._after_loop_time() if self._ended else self._period_now),
             lambda ts: self.outbox.send(
                 "HEARTBEAT_BENCH", {"NmtState": NMT_STATE_PRE_OPERATIONAL}, timestamp=ts
             ),
@@ -583,7 +584,7 @@ class Rig:
             if device.profile == "cia402" and device.node_id:
                 self.send("NMT", {"NmtCommand": NMT_PRE_OPERATIONAL, "NmtNodeId": device.node_id}, now)
                 logger.info("%s (node %d): NMT pre-operational at the end of the run", name, device.node_id)
-        self._ended = True
+        self._ended, self._ended_host = True, time.time()
         self.heartbeat.start(self._next_heartbeat - now)  # the loop sends no more beats: on its cadence
 
     def teardown(self, read_faults: bool = False) -> dict[str, FaultRecord]:
@@ -642,10 +643,17 @@ class Rig:
         return faults
 
     def _trace_after(self, msg: can.Message) -> None:
-        """A frame of the teardown, on the trace's time base (received stamps converted; else the last period)."""
-        msg.timestamp = self.trace_time.bench_time(msg.timestamp or time.time(), self._period_now)
+        """A frame of the teardown, on the trace's time base (received stamps converted; else
+        :meth:`_after_loop_time`)."""
+        msg.timestamp = self.trace_time.bench_time(msg.timestamp or time.time(), self._after_loop_time())
         self.trace(msg)
         self.bus_load.add(msg)
+
+    def _after_loop_time(self) -> float:
+        """Bench time after the loop's last period (:meth:`end_run`): that period's, plus the host time since.
+        The teardown's frames then keep their order and each its own time, also in a lock-step run over a real
+        bus, whose bench time stopped with the loop (two beats once read as one frame, traced twice)."""
+        return self._period_now + max(0.0, time.time() - self._ended_host)
 
     def send_heartbeat(self, now: float) -> None:
         self.send("HEARTBEAT_BENCH", {"NmtState": self._heartbeat_state()}, now)
