@@ -68,6 +68,9 @@ class Sample(NamedTuple):
     counter: int | None
 
 
+_new = tuple.__new__  # a NamedTuple built from its fields' tuple, as the codec builds each Decoded
+
+
 class Inbox:
     """Newest accepted value per message for the messages a node listens to.
 
@@ -108,7 +111,7 @@ class Inbox:
         self.stats.accepted += 1
         name = decoded.spec.name
         self.stats.per_message[name] = self.stats.per_message.get(name, 0) + 1
-        self._latest[name] = Sample(decoded.values, now, decoded.counter)
+        self._latest[name] = _new(Sample, (decoded.values, now, decoded.counter))  # no Python-level __new__
         return decoded
 
     def latest(self, name: str) -> Sample | None:
