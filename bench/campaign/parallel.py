@@ -41,7 +41,7 @@ from bench.errors import BenchError
 from bench.results.finish import finish_trace
 from bench.results.recorder import TraceConverter, TraceRecorder
 from bench.results.records import RunRecord
-from bench.rig.connect import make_codec
+from bench.rig.connect import codec_inputs, make_codec
 from bench.rig.loop import StopRequest, one_line_error
 from drivers.protocol import Codec
 from drivers.yamlconfig import ConfigError, build, load_yaml
@@ -115,13 +115,14 @@ def run_in_worker(
     return WorkerResult(run.index, record, fatal, converter.wait())
 
 
-#: this worker's codecs, by the station's DBC files, node IDs and load simulator: parsing the DBC costs about
-#: 20 ms a run (a tenth of a short one); a serial campaign shares one codec over its runs as well
+#: this worker's codecs, by what they are made from (:func:`codec_inputs`): parsing the DBC costs about 20 ms a
+#: run (a tenth of a short one); a serial campaign shares one codec over its runs as well
 _codecs: dict[str, Codec] = {}
 
 
 def _worker_codec(station: StationConfig) -> Codec:
-    key = repr((station.dbc_files, sorted(station.node_ids().items()), station.loader is None))
+    paths, node_ids, absent = codec_inputs(station)
+    key = repr((paths, sorted(node_ids.items()), absent))
     if (codec := _codecs.get(key)) is None:
         codec = _codecs[key] = make_codec(station)
     return codec

@@ -272,7 +272,8 @@ def write_run_mf4(
             )
     csv = run_dir / "signals.csv"
     signals = read_signals(csv) if csv.is_file() else {}
-    if "t_s" in signals and len(signals["t_s"]):
+    has_rows = "t_s" in signals and len(signals["t_s"]) > 0  # else no signals group
+    if has_rows:
         stamps = signals["t_s"]
         mdf.append(
             [Signal(column, stamps, unit=column_unit(name), name=name) for name, column in signals.items()],
@@ -287,7 +288,7 @@ def write_run_mf4(
     finally:
         mdf.close()
         partial.unlink(missing_ok=True)
-    if "t_s" in signals and len(signals["t_s"]):
+    if has_rows:
         remember_mf4_signals(target, signals)
     return target
 

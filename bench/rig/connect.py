@@ -11,6 +11,7 @@ import itertools
 import logging
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import can
 
@@ -55,12 +56,15 @@ def make_codec(station: StationConfig) -> Codec:
 
     :raises ProtocolError: a DBC cannot be loaded, two share a message, or one lacks a required message or signal.
     """
-    absent = (
-        () if station.loader is not None else (LOADER_NODE,)
-    )  # the optional load simulator's frames: not on this bus
-    return Codec(
-        [dbc_path(name) for name in station.dbc_files], node_ids=station.node_ids(), absent_nodes=absent
-    )
+    paths, node_ids, absent = codec_inputs(station)
+    return Codec(list(paths), node_ids=node_ids, absent_nodes=absent)
+
+
+def codec_inputs(station: StationConfig) -> tuple[tuple[Path, ...], dict[str, int], tuple[str, ...]]:
+    """What :func:`make_codec` makes the station's codec from: its DBC files, node IDs and the nodes absent
+    from its bus (the optional load simulator's frames are not on it without one); equal inputs, equal codec."""
+    absent = () if station.loader is not None else (LOADER_NODE,)
+    return tuple(dbc_path(name) for name in station.dbc_files), station.node_ids(), absent
 
 
 def connect(station: StationConfig, codec: Codec, preset: Preset | None = None) -> Connection:
